@@ -95,6 +95,13 @@ class TrialInputs:
 # Recording
 
 
+# Callables given each sample while a trial runs: ``sink(frame)`` with ``frame`` =
+# ``{"t_s", "areas": {"AIP_L": level, …}, "geoms": {name: pose}}`` (the newest sample only; a sink
+# keeps or drops it, and must be quick). The service's workers use it to stream the running
+# trial; nothing in a trial's result depends on it.
+FRAME_SINKS: list[Any] = []
+
+
 class Recorder:
     """Samples module levels, area levels and geom poses at a fixed step of simulated time."""
 
@@ -142,6 +149,22 @@ class Recorder:
         self.robot["object_lift_mm"].append(round(lift, 2) if math.isfinite(lift) else None)
         if self.in_vision:
             self.pending_vision.append(len(self.t_s) - 1)
+        if FRAME_SINKS:
+            frame = {"t_s": self.t_s[-1], "areas": self.current_areas(),
+                     "geoms": {g: poses[-1] for g, poses in self.geoms.items()}}
+            for sink in FRAME_SINKS:
+                sink(frame)
+
+    def current_areas(self) -> dict[str, float]:
+        """Each area's level now: 1 − Π(1 − level) over its modules, as :meth:`areas`."""
+        out: dict[str, float] = {}
+        for key in self.connectome.area_keys():
+            rest = 1.0
+            for m, spec in self.connectome.modules.items():
+                if key in spec.keys:
+                    rest *= 1.0 - self.modules[m][-1]
+            out[key] = round(1.0 - rest, 6)
+        return out
 
     def fill(self, indices: list[int], module: str, level: float) -> None:
         """Write a level into samples already taken (the visual brain reports when it is done)."""

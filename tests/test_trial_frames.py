@@ -1,0 +1,21 @@
+"""The running trial's frames (``trial.FRAME_SINKS``): what the service streams while a worker
+runs a trial. A real closed-loop trial; the sink sees every sample as it is taken."""
+from fri_app import trial
+
+
+def test_frame_sink_sees_every_sample_and_the_last_one_matches_the_series():
+    frames = []
+    trial.FRAME_SINKS.append(frames.append)
+    try:
+        r = trial.run_trial(trial.TrialInputs(object="box:60x40x90", distance_mm=600, slant_deg=30,
+                                              view_deg=30, task="precision", seed=1))
+    finally:
+        trial.FRAME_SINKS.remove(frames.append)
+    ts = r["timeseries"]
+    assert [f["t_s"] for f in frames] == ts["t_s"]
+    # Levels after vision are final when sampled (vision's are filled in backwards later).
+    last = frames[-1]
+    assert last["areas"] == {k: v[-1] for k, v in ts["areas"].items()}
+    assert set(last["geoms"]) == set(r["trajectory"]["geoms"])
+    assert max(f["areas"]["AIP_L"] for f in frames) > 0.0
+    assert not trial.FRAME_SINKS
