@@ -173,10 +173,27 @@ def test_rbf_economy_nearness_needs_fewer_units():
 def test_table_5_1_cue_combination_beats_single_cues():
     from fri_app.validation.simulation import table_5_1
 
-    res = table_5_1(n_train=800, n_test=800)
+    res = table_5_1(n_train=1500, n_test=1500)
     e = res["mean_error_deg"]
     assert e["A"] < min(e["S"], e["P"]) and e["W"] < min(e["S"], e["P"])
-    assert res["gain_w_over_best_single"] > 0.15
+    assert res["gain_w_over_best_single"] > 0.2
+    # Table 5.1's ordering needs the SSE indexed by h/I as well as θ (θ alone gives W ≈ A).
+    assert e["W"] < e["A"], e
+
+
+def test_sse_grid_trusts_the_cue_with_the_smaller_error_in_each_bin():
+    # Two θ bins × index bins from quantiles; in the low-index half stereo is exact, in the high half
+    # perspective is: the learnt weights must follow.
+    th = np.array([20.0, 20.0, 20.0, 20.0])
+    idx = np.array([0.5, 0.6, 1.4, 1.5])
+    s = th + np.array([0.0, 0.0, 3.0, -3.0])
+    p = th + np.array([2.0, -2.0, 0.0, 0.0])
+    grid = cip.SSEGrid.learn(th, s, p, idx, (10.0, 30.0, 50.0), n_index_bins=2)
+    assert grid.at(20.0, 0.55) == (0.0, 4.0) and grid.at(20.0, 1.45) == (9.0, 0.0)
+    assert grid.weighted(20.0, 26.0, 0.55) == pytest.approx(20.0)  # all weight on stereo
+    assert grid.weighted(20.0, 26.0, 1.45) == pytest.approx(26.0)  # all weight on perspective
+    # h/I from β_PS and nearness: an edge of 45 mm at 600 mm with I = 65 mm
+    assert cip.edge_height_nearness(45.0 / 600.0, 65.0 / 600.0) == pytest.approx(45.0 / 65.0)
 
 
 def test_loc_size_likeness_and_unknown_objects():

@@ -161,6 +161,67 @@ class SSETable:
         return cls(tuple(d["theta_deg"]), tuple(d["sse_s"]), tuple(d["sse_p"]))
 
 
+def edge_height_nearness(tan_beta_ps: float, nearness: float) -> float:
+    """The vertical edge PS in interocular units, h/I = tan β_PS / nearness (nearness (5.2) = I/d).
+
+    In the geometry of §5.2.2 the two cues' noise errors scale alike with distance and slant
+    (both ∝ d² cos θ / |PQ|) and differ by a factor ≈ √2·h/I: the perspective cue gains with the
+    height of the vertical edges it reads, the stereo cue does not. So h/I, which CIP has from β_PS
+    and LIP's nearness, tells which cue to trust where θ alone cannot.
+    """
+    return float(tan_beta_ps / nearness) if nearness > 0 else float("nan")
+
+
+@dataclass(frozen=True)
+class SSEGrid:
+    """(5.10)/(5.11) with SSE learnt over θ *and* a second reliability index (h/I, see
+    :func:`edge_height_nearness`): bins of θ̂ × index, mean squared error of each cue per bin."""
+
+    theta_edges_deg: tuple[float, ...]
+    index_edges: tuple[float, ...]
+    sse_s: tuple[tuple[float, ...], ...]  # [θ bin][index bin]
+    sse_p: tuple[tuple[float, ...], ...]
+
+    @staticmethod
+    def _bin(x: float, edges: Sequence[float]) -> int:
+        return int(min(max(np.searchsorted(edges, x) - 1, 0), len(edges) - 2))
+
+    def at(self, theta_deg: float, index: float) -> tuple[float, float]:
+        i, j = self._bin(theta_deg, self.theta_edges_deg), self._bin(index, self.index_edges)
+        return self.sse_s[i][j], self.sse_p[i][j]
+
+    def weighted(self, theta_s_deg: float, theta_p_deg: float, index: float) -> float:
+        """θ̂_W = w_S θ̂_S + w_P θ̂_P, the SSE indexed by the simple average and the index."""
+        s, p = self.at(simple_average(theta_s_deg, theta_p_deg), index)
+        w_s, w_p = reliability_weights(s, p)
+        return w_s * theta_s_deg + w_p * theta_p_deg
+
+    @classmethod
+    def learn(cls, theta_true_deg, theta_s_deg, theta_p_deg, index, theta_edges_deg,
+              n_index_bins: int = 5) -> "SSEGrid":
+        """Index bins at the training set's quantiles (equal counts); an empty bin gets equal SSE."""
+        th = np.asarray(theta_true_deg, float)
+        idx = np.asarray(index, float)
+        err_s = (np.asarray(theta_s_deg, float) - th) ** 2
+        err_p = (np.asarray(theta_p_deg, float) - th) ** 2
+        edges = np.quantile(idx[np.isfinite(idx)], np.linspace(0.0, 1.0, n_index_bins + 1))
+        s_out, p_out = [], []
+        for lo, hi in zip(theta_edges_deg[:-1], theta_edges_deg[1:]):
+            row_s, row_p = [], []
+            for j in range(n_index_bins):
+                sel = (th >= lo) & (th < hi) & (idx >= edges[j]) & (idx <= edges[j + 1])
+                row_s.append(float(err_s[sel].mean()) if sel.any() else 1.0)
+                row_p.append(float(err_p[sel].mean()) if sel.any() else 1.0)
+            s_out.append(tuple(row_s))
+            p_out.append(tuple(row_p))
+        return cls(tuple(float(e) for e in theta_edges_deg), tuple(float(e) for e in edges),
+                   tuple(s_out), tuple(p_out))
+
+    def to_dict(self) -> dict[str, list]:
+        return {"theta_edges_deg": list(self.theta_edges_deg), "index_edges": list(self.index_edges),
+                "sse_s": [list(r) for r in self.sse_s], "sse_p": [list(r) for r in self.sse_p]}
+
+
 def cue_correlation_weighted(values_deg: Sequence[float], scale_deg: float = 1.0) -> float:
     """Estimator 13: weights from each cue's deviation from the simple average of all (§5.4.3.1).
 

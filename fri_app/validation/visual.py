@@ -360,9 +360,10 @@ def _plots(out: Path, t51: dict, t56: dict, sos_map: dict, econ: dict, noise: di
     files = []
     # Fig. 5.9
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    for k, style in (("P", "o-"), ("S", "s-"), ("A", "^--"), ("W", "d-")):
-        ax[0].plot(t51["slant_bins_deg"], t51["by_slant"][k], style, label=f"θ̂_{k}")
-        ax[1].plot(t51["distance_bins_mm"], t51["by_distance"][k], style, label=f"θ̂_{k}")
+    for k, style in (("P", "o-"), ("S", "s-"), ("A", "^--"), ("W", "d-"), ("W_theta", "x:")):
+        label = "θ̂_W, SSE(θ) only" if k == "W_theta" else f"θ̂_{k}"
+        ax[0].plot(t51["slant_bins_deg"], t51["by_slant"][k], style, label=label)
+        ax[1].plot(t51["distance_bins_mm"], t51["by_distance"][k], style, label=label)
     ax[0].set(xlabel="slant (°, bin lower bound)", ylabel="mean error (°)", title="Fig. 5.9a (simulation)")
     ax[1].set(xlabel="distance (mm, bin lower bound)", ylabel="mean error (°)", title="Fig. 5.9b (simulation)")
     ax[0].legend()
@@ -512,7 +513,8 @@ def validate(out_dir: Path, quick: bool = False) -> dict[str, Any]:
 
     summary = {
         "table_5_1": {k: t51[k] for k in ("mean_error_deg", "book_deg", "ordering_ok", "gain_w_over_best_single",
-                                          "gain_a_over_best_single", "hillis", "sigma_deg", "n_test")},
+                                          "gain_a_over_best_single", "ordering_ok_w_theta",
+                                          "gain_w_theta_over_best_single", "hillis", "sigma_deg", "n_test")},
         "rbf_economy": {k: econ[k] for k in ("units_nearness", "units_distance", "tolerance", "range_mm", "book")},
         "classifier": {"trained": clf.to_dict(), "shipped": shipped.to_dict() if shipped else None},
         "classification": classes["summary"] if classes else None,
@@ -541,12 +543,20 @@ def _markdown(s: dict, t51: dict, classes: dict | None, quick: bool) -> str:
     a = s["table_5_1"]
     L += ["## Table 5.1 — pure simulation (noise σ = %.2f° on every retinal angle, %d test cases)" % (a["sigma_deg"], a["n_test"]), "",
           "| Estimator | book (°) | ours (°) |", "|---|---|---|"]
-    names = {"P": "Perspective θ̂_P", "S": "Stereopsis θ̂_S", "A": "Simple average θ̂_A", "W": "Weighted average θ̂_W"}
-    for k in ("P", "S", "A", "W"):
-        L.append(f"| {names[k]} | {a['book_deg'][k]:.2f} | {a['mean_error_deg'][k]:.2f} |")
+    names = {"P": "Perspective θ̂_P", "S": "Stereopsis θ̂_S", "A": "Simple average θ̂_A",
+             "W": "Weighted average θ̂_W, SSE(θ, h/I)", "W_theta": "Weighted average, SSE(θ) only (the book's index)"}
+    for k in ("P", "S", "A", "W", "W_theta"):
+        book = f"{a['book_deg'][k]:.2f}" if k in a["book_deg"] else "—"
+        L.append(f"| {names[k]} | {book} | {a['mean_error_deg'][k]:.2f} |")
     L += ["", f"Ordering W < A < S < P: **{'yes' if a['ordering_ok'] else 'no'}**. "
           f"Gain of θ̂_W over the best single cue: **{100 * a['gain_w_over_best_single']:.1f} %** "
           f"(θ̂_A: {100 * a['gain_a_over_best_single']:.1f} %; book ≈ 30 % and > 25 %).",
+          "", "Why two weighted rows: in this geometry both cues' noise errors scale as d² cos θ / |PQ| and "
+          "differ by a factor ≈ √2·h/I (h the height of the vertical edges, I the interocular distance), so "
+          "with SSE learnt over θ alone the weights stay ≈ ½ and θ̂_W equals θ̂_A "
+          f"(ordering with SSE(θ) only: **{'yes' if a.get('ordering_ok_w_theta') else 'no'}**). "
+          "Indexing the learnt SSE also by h/I = tan β_PS / nearness — which CIP has from the image and "
+          "LIP — lets the merge trust perspective on tall faces and stereo on low ones.",
           "", "Hillis et al. (2004) trends: " + ", ".join(f"{k.replace('_', ' ')}: {'yes' if v else 'no'}" for k, v in a["hillis"].items()) + ".",
           "", "![Fig. 5.9](fig5_9_simulation.png)", "",
           "Figs. 5.5/5.6 — the exact stereo slant over Q's position and its small-angle distortion:", "",
