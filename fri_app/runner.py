@@ -6,6 +6,13 @@ and for ``fri run`` (in the foreground). Each trial runs in a worker process thr
 kill loses only trials in flight, and a resume runs only the trials the store does not hold.
 Trial seeds come from the protocol (``fri_app.protocol.expand``), never from the executor, so
 results do not depend on it or on the number of workers.
+
+While a trial runs, a process worker given a :class:`LiveChannel` streams it: a
+``fri_app.trial.FRAME_SINKS`` sink (:class:`FrameSender`) puts the newest sample on a bounded
+queue at most ``LIVE_FPS`` times a second, dropping it when the queue is full (the simulation
+never waits), and a thread of the server drains the queue into the run's :class:`LiveState`.
+Frames are not part of a trial's result, so digests do not depend on them. (Dask workers do not
+stream: the live view of a Dask run replays the trial that finished last.)
 """
 from __future__ import annotations
 
@@ -16,6 +23,7 @@ import importlib
 import json
 import multiprocessing
 import os
+import queue as queue_mod
 import sys
 import threading
 import time
@@ -30,6 +38,8 @@ from fri_app.store import Store
 # FRI_TRIAL_FN replaces it for tests of the store and executor only (see tests/test_service.py).
 DEFAULT_TRIAL_FN = "fri_app.trial:run_trial"
 RECORD_DT_S = 0.05
+LIVE_FPS = 25.0            # frames a second each worker sends of the trial it runs, at most
+LIVE_QUEUE_FRAMES = 64     # frames waiting for the server's drain thread; more are dropped
 
 
 class QueueFull(UserError):
@@ -66,15 +76,63 @@ def trial_fn_path() -> str:
     return os.environ.get("FRI_TRIAL_FN", DEFAULT_TRIAL_FN)
 
 
-def execute_trial(inputs: dict, fn_path: str) -> dict:
+# In a worker process: the queue the running trial's frames go to (set by the pool initializer).
+_LIVE_QUEUE = None
+
+
+def init_worker(live_queue) -> None:
+    """The process pool's initializer: remember where to stream running trials."""
+    global _LIVE_QUEUE
+    _LIVE_QUEUE = live_queue
+    if live_queue is not None:
+        live_queue.cancel_join_thread()  # at exit a worker never waits for frames nobody reads
+
+
+class FrameSender:
+    """A ``trial.FRAME_SINKS`` sink: the running trial's newest sample onto the live queue.
+
+    At most ``fps`` frames a wall-clock second (the samples between are skipped); a full queue
+    drops the frame. It never raises and never blocks: the trial cannot tell it is there.
+    """
+
+    def __init__(self, live_queue, run_id: str, index: int, fps: float = LIVE_FPS) -> None:
+        self.queue = live_queue
+        self.run_id = run_id
+        self.index = int(index)
+        self.min_dt_s = 1.0 / fps
+        self.last_s = -float("inf")
+        self.sent = 0
+        self.dropped = 0
+
+    def __call__(self, frame: dict) -> None:
+        now = time.monotonic()
+        if now - self.last_s < self.min_dt_s:
+            return
+        self.last_s = now
+        try:
+            self.queue.put_nowait({"run_id": self.run_id, "index": self.index, "t_s": frame["t_s"],
+                                   "areas": frame["areas"], "geoms": frame["geoms"]})
+            self.sent += 1
+        except Exception:  # noqa: BLE001 — queue.Full, a closed queue: the frame is dropped
+            self.dropped += 1
+
+
+def execute_trial(inputs: dict, fn_path: str, live_tag: tuple[str, int] | None = None) -> dict:
     """Run one trial in this (worker) process. Returns ``{"ok": bool, "result"|"error": …}``.
 
     A trial that raises fails alone; its error is kept with the trial. (An unstable simulation is
     already a failed *outcome* inside the trial runner and arrives here as an ordinary result.)
+    With ``live_tag = (run_id, index)`` in a worker that has a live queue, the trial's samples
+    are streamed while it runs (:class:`FrameSender`); the result is the same either way.
     """
+    sink, sinks = None, None
     try:
         module_name, _, func_name = fn_path.partition(":")
         fn = getattr(importlib.import_module(module_name), func_name)
+        trial_mod = sys.modules.get("fri_app.trial")  # only trials that record through it stream
+        if live_tag is not None and _LIVE_QUEUE is not None and trial_mod is not None:
+            sink, sinks = FrameSender(_LIVE_QUEUE, *live_tag), trial_mod.FRAME_SINKS
+            sinks.append(sink)
         if fn_path == DEFAULT_TRIAL_FN:
             from fri_app.trial import TrialInputs
 
@@ -88,6 +146,9 @@ def execute_trial(inputs: dict, fn_path: str) -> dict:
     except Exception as exc:  # noqa: BLE001 — one trial's failure must not end the run
         return {"ok": False, "error": f"{type(exc).__name__}: {exc}",
                 "traceback": traceback.format_exc(limit=8)}
+    finally:
+        if sink is not None and sink in sinks:
+            sinks.remove(sink)
 
 
 def warm_up(fn_path: str) -> str:
@@ -137,15 +198,66 @@ def _truth_class(result: dict):
 
 # ---------------------------------------------------------------- executors
 
+class LiveChannel:
+    """Running trials' frames from the worker processes to the server.
+
+    One bounded spawn-context queue (handed to each worker by the pool initializer) and one
+    daemon thread that drains it, giving every message (``{"run_id", "index", "t_s", "areas",
+    "geoms"}``) to ``on_frame``. Workers only ever ``put_nowait``; a full queue drops frames.
+    """
+
+    def __init__(self, on_frame: Callable[[dict], None], maxsize: int = LIVE_QUEUE_FRAMES) -> None:
+        self.on_frame = on_frame
+        self.maxsize = maxsize
+        self.received = 0
+        self._ctx = multiprocessing.get_context("spawn")
+        self.queue = None
+        self._stop: threading.Event | None = None
+        self.renew()
+
+    def renew(self) -> None:
+        """A fresh queue and drain thread: after a worker died (it may have died mid-write)."""
+        if self._stop is not None:
+            self._stop.set()
+        self.queue = self._ctx.Queue(self.maxsize)
+        self._stop = threading.Event()
+        threading.Thread(target=self._drain, args=(self.queue, self._stop), name="fri-live-drain",
+                         daemon=True).start()
+
+    def _drain(self, q, stop: threading.Event) -> None:
+        while not stop.is_set():
+            try:
+                msg = q.get(timeout=0.5)
+            except queue_mod.Empty:
+                continue
+            except (EOFError, OSError, ValueError):  # the queue was closed
+                return
+            except Exception:  # noqa: BLE001 — a message that does not unpickle: skip it
+                continue
+            self.received += 1
+            try:
+                self.on_frame(msg)
+            except Exception:  # noqa: BLE001 — a bad frame must not stop the stream
+                pass
+
+    def close(self) -> None:
+        if self._stop is not None:
+            self._stop.set()
+
+
 class ProcessExecutor:
-    """A bounded pool of worker processes (spawned: no inherited threads or GL contexts)."""
+    """A bounded pool of worker processes (spawned: no inherited threads or GL contexts).
+
+    With a :class:`LiveChannel` the workers stream the trials they run into it.
+    """
 
     kind = "process"
 
-    def __init__(self, workers: int = 2) -> None:
+    def __init__(self, workers: int = 2, live: LiveChannel | None = None) -> None:
         if not 1 <= int(workers) <= 64:
             raise UserError(f"--workers must be 1..64, not {workers}")
         self.slots = int(workers)
+        self.live = live
         self._pool: cf.ProcessPoolExecutor | None = None
         self._lock = threading.Lock()
 
@@ -153,27 +265,38 @@ class ProcessExecutor:
         with self._lock:
             if self._pool is None:
                 ctx = multiprocessing.get_context("spawn")
-                self._pool = cf.ProcessPoolExecutor(max_workers=self.slots, mp_context=ctx)
+                if self.live is not None:
+                    self._pool = cf.ProcessPoolExecutor(max_workers=self.slots, mp_context=ctx,
+                                                        initializer=init_worker,
+                                                        initargs=(self.live.queue,))
+                else:
+                    self._pool = cf.ProcessPoolExecutor(max_workers=self.slots, mp_context=ctx)
             return self._pool
 
-    def submit(self, inputs: dict, fn_path: str) -> cf.Future:
-        return self._get_pool().submit(execute_trial, inputs, fn_path)
+    def submit(self, inputs: dict, fn_path: str, live_tag: tuple[str, int] | None = None) -> cf.Future:
+        if self.live is None:
+            return self._get_pool().submit(execute_trial, inputs, fn_path)
+        return self._get_pool().submit(execute_trial, inputs, fn_path, live_tag)
 
     def reset(self) -> None:
-        """After a worker died (BrokenProcessPool): start a fresh pool."""
+        """After a worker died (BrokenProcessPool): start a fresh pool (and live queue)."""
         with self._lock:
             if self._pool is not None:
                 self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
+            if self.live is not None:
+                self.live.renew()
 
     def shutdown(self) -> None:
         with self._lock:
             if self._pool is not None:
                 self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+            if self.live is not None:
+                self.live.close()
 
     def describe(self) -> dict:
-        return {"kind": self.kind, "workers": self.slots}
+        return {"kind": self.kind, "workers": self.slots, "live": self.live is not None}
 
 
 class DaskExecutor:
@@ -194,7 +317,8 @@ class DaskExecutor:
         n_threads = sum(self.client.nthreads().values()) or 1
         self.slots = int(slots or max(1, n_threads))
 
-    def submit(self, inputs: dict, fn_path: str) -> cf.Future:
+    def submit(self, inputs: dict, fn_path: str, live_tag: tuple[str, int] | None = None) -> cf.Future:
+        """``live_tag`` is ignored: Dask workers do not stream (the live view replays finished trials)."""
         out: cf.Future = cf.Future()
         fut = self.client.submit(execute_trial, inputs, fn_path, pure=False)
 
@@ -218,8 +342,8 @@ class DaskExecutor:
         return {"kind": self.kind, "address": self.address, "slots": self.slots}
 
 
-def make_executor(workers: int = 2, dask: str | None = None):
-    return DaskExecutor(dask) if dask else ProcessExecutor(workers)
+def make_executor(workers: int = 2, dask: str | None = None, live: LiveChannel | None = None):
+    return DaskExecutor(dask) if dask else ProcessExecutor(workers, live=live)
 
 
 # ---------------------------------------------------------------- one run
@@ -252,12 +376,12 @@ def execute_run(store: Store, run_id: str, executor, fn_path: str | None = None,
         if suspects:
             if not in_flight:
                 trial = suspects.popleft()
-                in_flight[executor.submit(trial["inputs"], fn_path)] = trial
+                in_flight[executor.submit(trial["inputs"], fn_path, (run_id, trial["index"]))] = trial
                 solo = True
         else:
             while todo and len(in_flight) < executor.slots:
                 trial = todo.popleft()
-                in_flight[executor.submit(trial["inputs"], fn_path)] = trial
+                in_flight[executor.submit(trial["inputs"], fn_path, (run_id, trial["index"]))] = trial
         if not in_flight:
             break
         done, _ = cf.wait(list(in_flight), timeout=0.25, return_when=cf.FIRST_COMPLETED)
@@ -321,14 +445,61 @@ def finish_run(store: Store, run_id: str) -> str:
 # ---------------------------------------------------------------- the service's dispatcher
 
 class LiveState:
-    """What the live stream reads: progress and the latest finished trial's activation series."""
+    """What the live stream reads: progress, the trials running now (their newest frame, streamed
+    from the workers) and the latest finished trial's activation series (replayed)."""
 
     def __init__(self, n_trials: int) -> None:
         self.n_trials = n_trials
         self.finished = 0
-        self.latest: dict | None = None  # {"index", "condition", "t_s", "areas"}
+        self.latest: dict | None = None  # {"index", "condition", "t_s", "areas", "since_s"}
         self.status = "queued"
         self.changed_s = time.monotonic()
+        self.trials: dict[int, dict] = {}   # index -> {"condition", "object"} of this run's trials
+        self.frames_received = 0
+        self._lock = threading.Lock()
+        self._running: dict[int, dict] = {}  # index -> newest frame and when it started
+        self._ended: set[int] = set()        # finished trials: a frame still in the queue is late
+
+    def take_frame(self, msg: dict) -> dict | None:
+        """Keep a running trial's newest frame; returns its entry (None for a late frame)."""
+        index = int(msg["index"])
+        areas = dict(msg.get("areas") or {})
+        now = time.monotonic()
+        with self._lock:
+            if index in self._ended:
+                return None
+            entry = self._running.get(index)
+            if entry is None:
+                info = self.trials.get(index) or {}
+                entry = self._running[index] = {
+                    "index": index, "condition": info.get("condition"), "object": info.get("object"),
+                    "started_s": now, "frames": 0, "peak": 0.0}
+            entry = dict(entry, t_s=float(msg["t_s"]), areas=areas, geoms=msg.get("geoms") or {},
+                         updated_s=now, frames=entry["frames"] + 1,
+                         peak=max([entry["peak"], *(float(v) for v in areas.values())]))
+            self._running[index] = entry  # replaced whole: readers never see a half-written one
+            self.frames_received += 1
+            self.changed_s = now
+            return entry
+
+    def end_trial(self, index: int) -> None:
+        with self._lock:
+            self._ended.add(int(index))
+            self._running.pop(int(index), None)
+
+    def end_all(self) -> None:
+        with self._lock:
+            self._ended.update(self._running)
+            self._running.clear()
+
+    def running(self) -> list[dict]:
+        """The trials running now, the earliest started first (it stays first until it ends)."""
+        with self._lock:
+            return sorted(self._running.values(), key=lambda e: (e["started_s"], e["index"]))
+
+    def running_trial(self, index: int) -> dict | None:
+        with self._lock:
+            return self._running.get(int(index))
 
 
 class RunService:
@@ -350,6 +521,9 @@ class RunService:
         self._cv = threading.Condition()
         self._current: str | None = None
         self._closing = False
+        # Called with (run_id, index, entry) for each running trial's frame (the 3-D scene).
+        self.frame_listeners: list[Callable[[str, int, dict], None]] = []
+        self._live_channel: LiveChannel | None = None
         self.interrupted_at_start = store.mark_interrupted()
         self._thread = threading.Thread(target=self._loop, name="fri-dispatcher", daemon=True)
         self._thread.start()
@@ -444,9 +618,25 @@ class RunService:
                     self._current = None
                     self._cancel.discard(run_id)
 
+    def _on_live_frame(self, msg: dict) -> None:
+        """The drain thread: a worker's frame of a running trial into its run's live state."""
+        st = self._live.get(msg.get("run_id"))
+        if st is None:
+            return
+        entry = st.take_frame(msg)
+        if entry is None:
+            return
+        for listener in list(self.frame_listeners):
+            try:
+                listener(msg["run_id"], entry["index"], entry)
+            except Exception:  # noqa: BLE001 — a listener's trouble is not the stream's
+                pass
+
     def _ensure_executor(self) -> None:
         if self._executor is None:
-            self._executor = make_executor(self.workers, self.dask)
+            if not self.dask and self._live_channel is None:
+                self._live_channel = LiveChannel(self._on_live_frame)
+            self._executor = make_executor(self.workers, self.dask, live=self._live_channel)
             if isinstance(self._executor, ProcessExecutor):
                 pool = self._executor._get_pool()
                 for _ in range(self._executor.slots):
@@ -458,8 +648,13 @@ class RunService:
             return
         self._set_live(run_id, "running")
         state = self._live[run_id]
+        run = self.store.get_run(run_id)
+        state.trials = {t["index"]: {"condition": t["condition"], "object": t["inputs"].get("object")}
+                        for t in protocol_mod.expand(run["protocol"], seed=run["seed"],
+                                                     trials_per_condition=run["trials_per_condition"])}
 
         def on_trial(trial: dict, result: dict | None) -> None:
+            state.end_trial(trial["index"])  # it is stored now: the stream shows it no longer live
             state.finished += 1
             ts = (result or {}).get("timeseries") or {}
             if ts.get("t_s"):
@@ -471,6 +666,7 @@ class RunService:
         status = execute_run(self.store, run_id, self._executor, self.fn_path,
                              should_stop=lambda: run_id in self._cancel or self._closing,
                              on_trial=on_trial)
+        state.end_all()
         if status == "cancelled":
             if self._closing:
                 self.store.set_status(run_id, "interrupted", error="the server stopped during this run")

@@ -1,8 +1,10 @@
 """The 3-D robot scene: a viser server mirroring the MuJoCo model's geoms.
 
 The mirror is built from the compiled `mujoco.MjModel` (primitives and meshes exactly as MuJoCo
-compiled them), then its poses are driven either by a live `MjData` (`update_from_data`) or by the
-recorded `trajectory` of a stored trial (`load_trajectory` + `seek`), the same
+compiled them), then its poses are driven by a live `MjData` (`update_from_data`), by the
+newest frames a running trial streams from a worker (`show_live`, the poses of
+`fri_app.trial.FRAME_SINKS`), or by the recorded `trajectory` of a stored trial
+(`load_trajectory` + `seek`), the same
 `{"t_s": [...], "geoms": {name: [[x, y, z, qw, qx, qy, qz], ...]}}` the trial runner writes.
 
 The eye cameras are drawn as frusta that ride on a geom of the camera's body; contacts are drawn
@@ -146,6 +148,7 @@ class SceneMirror:
         self._times = np.zeros(0)
         self.t_s: float | None = None
         self.source: dict = {}
+        self.live_frames = 0
 
     def _light_for_software_gl(self) -> None:
         """No shadow maps: browsers without a GPU (llvmpipe, SwiftShader) draw every pose change on
@@ -325,6 +328,33 @@ class SceneMirror:
         self.t_s = float(data.time)
         self.source = {"kind": "live"}
 
+    def show_live(self, poses: dict[str, "np.ndarray | list[float]"], t_s: float,
+                  source: dict | None = None) -> dict:
+        """Follow a running trial: pose the geoms as in its newest streamed frame.
+
+        A stored trajectory shown before is dropped (``seek`` needs a new ``load_trajectory``) and
+        its contact tints cleared; a streamed frame carries poses only, so no contacts are drawn.
+        """
+        source = dict(source or {"kind": "running"})
+        with self._lock:
+            if self._trajectory is not None or self._times.size:
+                self._trajectory = None
+                self._times = np.zeros(0)
+                self._contact_times = []
+                with self._server.atomic():
+                    for view in self.geoms.values():
+                        if view.kind != "plane" and tuple(view.handle.color) != tuple(view.color):
+                            view.handle.color = view.color
+                    for marker in self._contact_markers:
+                        marker.visible = False
+            if source != self.source:
+                self.live_frames = 0
+            self.set_poses(poses)
+            self.t_s = float(t_s)
+            self.source = source
+            self.live_frames += 1
+            return {"t_s": self.t_s, "frame": self.live_frames - 1, "frames": self.live_frames, "contacts": []}
+
     def load_trajectory(self, trajectory: dict, events: list[dict] | None = None,
                         source: dict | None = None) -> None:
         """Keep a recorded trial's trajectory for `seek`; shows its first frame."""
@@ -382,6 +412,7 @@ class SceneMirror:
             return {"t_s": self.t_s, "frame": k, "frames": int(self._times.size), "contacts": sorted(touched)}
 
     def status(self) -> dict:
+        running = self.source.get("kind") == "running"  # a running trial: as far as it has got
         return {
             "port": self.port,
             "url": self.url,
@@ -390,8 +421,8 @@ class SceneMirror:
             "geoms": len(self.geoms),
             "cameras": [c["name"] for c in self._cameras],
             "t_s": self.t_s,
-            "duration_s": self.duration_s,
-            "frames": int(self._times.size),
+            "duration_s": float(self.t_s or 0.0) if running else self.duration_s,
+            "frames": self.live_frames if running else int(self._times.size),
             "source": self.source,
         }
 

@@ -4,12 +4,20 @@ Each client has its own loop that builds a frame from the run's in-memory state 
 ``1/FPS`` s and sends it; a slow client just gets fewer frames (nothing queues up), and the
 runner only ever writes that state, so no client can slow a simulation. Frames are JSON:
 
-``{"type": "frame", "seq", "run_id", "time_s" (server clock), "status", "progress", "trials_finished", "n_trials",
-"trial": {"index", "condition"} | null, "t_s": float | null, "levels": {"AIP_L": 0.42, …}}``
+``{"type": "frame", "seq", "run_id", "time_s" (server clock), "status", "phase", "progress",
+"trials_finished", "n_trials", "trial": {"index", "condition"} | null, "t_s": float | null,
+"levels": {"AIP_L": 0.42, …}, "source": "running" | "replay" | null,
+"running": [{"index", "condition", "t_s"}, …]}``
 
-``levels`` replays, at simulated speed, the activation series of the trial that finished last
-(trials run in worker processes; their series arrive when they finish). The last message is
-``{"type": "end", "status", …}`` once the run is done, failed, cancelled or interrupted.
+``running`` lists the trials running now in the workers, each at the simulated time of its
+newest streamed sample (``fri_app.runner.FrameSender``), the earliest started first. When a trial
+is running, ``source`` is ``"running"`` and ``trial``, ``t_s`` and ``levels`` are that first
+running trial's newest sample: the simulation as it goes. Otherwise (between trials, during the
+analysis, or on a Dask executor, whose workers do not stream) ``source`` is ``"replay"`` and they
+replay, at simulated speed and in a loop, the activation series of the trial that finished last;
+before any of either, ``source`` is null, ``trial`` and ``t_s`` null and ``levels`` ``{}``. The
+last message is ``{"type": "end", "status", …}`` once the run is done, failed, cancelled or
+interrupted.
 """
 from __future__ import annotations
 
@@ -35,14 +43,23 @@ def frame(app, run_id: str, seq: int) -> dict:
     if st is None:
         run = store.get_run(run_id)
         n_done = store.count_trials(run_id)
-        status, n, latest = run["status"], run["n_trials"], None
+        status, n, latest, running = run["status"], run["n_trials"], None, []
     else:
-        status, n, n_done, latest = st.status, st.n_trials, st.finished, st.latest
+        status, n, n_done, latest, running = st.status, st.n_trials, st.finished, st.latest, st.running()
     out = {"type": "frame", "seq": seq, "run_id": run_id, "time_s": round(time.time(), 3),
            "status": "running" if status == "analysing" else status,
            "phase": status, "progress": (min(1.0, n_done / n) if n else 1.0),
-           "trials_finished": n_done, "n_trials": n, "trial": None, "t_s": None, "levels": {}}
-    if latest and len(latest["t_s"]) > 0:
+           "trials_finished": n_done, "n_trials": n, "trial": None, "t_s": None, "levels": {},
+           "source": None,
+           "running": [{"index": r["index"], "condition": r["condition"], "t_s": r["t_s"]} for r in running]}
+    if running:  # the simulation as it goes: the earliest started running trial's newest sample
+        now = running[0]
+        out["source"] = "running"
+        out["trial"] = {"index": now["index"], "condition": now["condition"]}
+        out["t_s"] = now["t_s"]
+        out["levels"] = dict(now["areas"])
+    elif latest and len(latest["t_s"]) > 0:
+        out["source"] = "replay"
         t_s = latest["t_s"]
         dt = (t_s[-1] - t_s[0]) / max(1, len(t_s) - 1) or 0.05
         i = int((time.monotonic() - latest["since_s"]) / dt) % len(t_s)

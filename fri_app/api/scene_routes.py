@@ -2,10 +2,13 @@
 
 - ``GET /api/scene`` — where the viser server is (started on first use, its own port) and what
   it shows; ``POST /api/scene/show`` poses the robot as in a stored trial at time ``t_s``;
-  ``POST /api/scene/seek`` moves the shown trial to another time.
+  ``POST /api/scene/seek`` moves the shown trial to another time. A trial that is *running*
+  (the live stream names it with ``"source": "running"``) is shown as it goes: the scene follows
+  the frames its worker streams (``RunService.frame_listeners``) until another trial is shown.
 - ``GET /api/runs/{id}/trials/{i}/activation.png`` — the trial's area activation at simulated
   time ``t`` painted on the MRI template: the frame the live panel and the replay show, the same
-  clock as the 3-D scene.
+  clock as the 3-D scene. For a running trial: its newest streamed frame (``X-Fri-Source:
+  running``, not cached).
 - ``GET /api/runs/{id}/timeline`` — each analysed trial's onset and duration on the study clock
   (the scan times of the BOLD maps), so one scrubber can drive BOLD and the robot together.
 - ``GET /api/compare/slices.png`` — run A's map minus run B's (same map name), painted.
@@ -18,6 +21,7 @@ from __future__ import annotations
 import math
 import os
 import threading
+import time
 from collections import OrderedDict
 from typing import Any, Literal, Optional
 
@@ -35,6 +39,7 @@ DEFAULT_OBJECT = "box:60x60x120"
 PNG_CACHE = 1500              # rendered activation slices (~30 kB each): a live trial loops, so
                               # after its first pass every frame comes from here
 TRAJECTORY_CACHE = 32         # trials whose trajectory stays in memory
+LIVE_POSES_PER_S = 25.0       # poses a second the scene takes from a running trial, at most
 RUN_ID_PATTERN = "^[0-9a-f]{12}$"
 MapName = Query(..., min_length=1, max_length=220,
                 description="activation:<condition>, t:<contrast> or z:<contrast>")
@@ -60,6 +65,8 @@ class SceneState:
         self.paint_lock = threading.Lock()
         self.load_lock = threading.Lock()
         self.pngs: OrderedDict[tuple, bytes] = OrderedDict()
+        self.following: tuple[str, int] | None = None  # the running trial the scene follows
+        self.followed_s = 0.0
 
     def get_mirror(self):
         with self.lock:
@@ -88,6 +95,10 @@ class SceneState:
 
 def startup(app) -> None:
     app.state.scene = SceneState()
+    service = getattr(app.state, "service", None)
+    if service is not None and hasattr(service, "frame_listeners"):
+        service.frame_listeners.append(lambda run_id, index, entry: follow_frame(app.state.scene, run_id,
+                                                                                 index, entry))
 
 
 def shutdown(app) -> None:
@@ -233,10 +244,64 @@ def _model_for(state: SceneState, object_spec: str | None):
         return state.models[spec_text]
 
 
-def show_trial(store, state: SceneState, run_id: str, index: int, t_s: float) -> dict:
-    record = _trial_record(store, state, run_id, index)
+def running_entry(service, run_id: str, index: int) -> dict | None:
+    """The newest streamed frame of trial ``index`` of ``run_id`` if it is running now."""
+    live = service.live(run_id) if service is not None and hasattr(service, "live") else None
+    getter = getattr(live, "running_trial", None)
+    return getter(index) if getter is not None else None
+
+
+def _live_source(run_id: str, entry: dict) -> dict:
+    return {"kind": "running", "run": run_id, "trial": entry["index"], "condition": entry.get("condition")}
+
+
+def show_running(state: SceneState, run_id: str, index: int, entry: dict) -> dict:
+    """Show a running trial as far as it has got, and follow it from now on (:func:`follow_frame`)."""
     mirror = state.get_mirror()
     with state.lock:
+        if state.shown != (run_id, index, "running"):
+            spec = entry.get("object") or DEFAULT_OBJECT
+            mirror.load_model(_model_for(state, spec), key=spec)
+            state.shown = (run_id, index, "running")
+        state.following = (run_id, index)
+        frame = mirror.show_live(entry["geoms"], entry["t_s"], source=_live_source(run_id, entry))
+    return {"run": run_id, "trial": index, "duration_s": frame["t_s"], **frame}
+
+
+def follow_frame(state: SceneState, run_id: str, index: int, entry: dict) -> None:
+    """A running trial's frame (the service's drain thread): pose the scene if it follows that
+    trial. Never waits: while a request holds the scene (loading a model), the frame is skipped."""
+    if state.following != (run_id, index) or state.mirror is None:
+        return
+    now = time.monotonic()
+    if now - state.followed_s < 1.0 / LIVE_POSES_PER_S:
+        return
+    if not state.lock.acquire(blocking=False):
+        return
+    try:
+        if state.following == (run_id, index) and state.shown == (run_id, index, "running"):
+            state.mirror.show_live(entry["geoms"], entry["t_s"], source=_live_source(run_id, entry))
+            state.followed_s = now
+    finally:
+        state.lock.release()
+
+
+def show_trial(store, state: SceneState, run_id: str, index: int, t_s: float, service=None) -> dict:
+    """Pose the scene as in trial ``index`` at ``t_s``: a stored trial's recording, or a running
+    trial as it goes (then ``t_s`` is its newest frame's, whatever was asked)."""
+    entry = running_entry(service, run_id, index)
+    if entry is not None:
+        return show_running(state, run_id, index, entry)
+    try:
+        record = _trial_record(store, state, run_id, index)
+    except NotFound:
+        entry = running_entry(service, run_id, index)  # it may have started meanwhile
+        if entry is None:
+            raise
+        return show_running(state, run_id, index, entry)
+    mirror = state.get_mirror()
+    with state.lock:
+        state.following = None
         if state.shown != (run_id, index):
             model = _model_for(state, record["object"])
             mirror.load_model(model, key=record["object"])
@@ -249,9 +314,12 @@ def show_trial(store, state: SceneState, run_id: str, index: int, t_s: float) ->
 
 
 @router.post("/api/scene/show", response_model=SceneFrame)
-def scene_show(req: SceneShow, store=Depends(get_store), state: SceneState = Depends(get_scene)) -> dict:
-    """Pose the 3-D robot as in a stored trial at simulated time ``t_s`` (clamped to the recording)."""
-    return show_trial(store, state, req.run, req.trial, req.t_s)
+def scene_show(req: SceneShow, request: Request, store=Depends(get_store),
+               state: SceneState = Depends(get_scene)) -> dict:
+    """Pose the 3-D robot as in a stored trial at simulated time ``t_s`` (clamped to the recording);
+    a trial still running is shown as it goes, and followed until another trial is shown."""
+    return show_trial(store, state, req.run, req.trial, req.t_s,
+                      service=getattr(request.app.state, "service", None))
 
 
 @router.post("/api/scene/seek", response_model=SceneFrame)
@@ -261,6 +329,11 @@ def scene_seek(req: SceneSeek, state: SceneState = Depends(get_scene)) -> dict:
     with state.lock:
         if state.shown is None:
             raise Conflict("no trial is shown: POST /api/scene/show first")
+        if len(state.shown) == 3:  # a running trial: it shows where the simulation is, not t_s
+            run_id, index, _ = state.shown
+            status = mirror.status()
+            return {"run": run_id, "trial": index, "t_s": status["t_s"] or 0.0, "frame": max(0, status["frames"] - 1),
+                    "frames": status["frames"], "duration_s": status["duration_s"], "contacts": []}
         frame = mirror.seek(req.t_s)
         run_id, index = state.shown
     return {"run": run_id, "trial": index, "duration_s": mirror.duration_s, **frame}
@@ -408,6 +481,30 @@ def trial_activation_png(store, state: SceneState, run_id: str, index: int, t_s:
     return png, t_frame
 
 
+def running_activation_png(state: SceneState, run_id: str, entry: dict, view: str, cut: float | None,
+                           threshold: float, convention: str,
+                           xyz_mm: tuple[float, float, float] | None = None) -> bytes:
+    """A running trial's newest frame painted as :func:`trial_activation_png` paints a stored one;
+    the colour scale is the trial's peak so far."""
+    from fri_app.brain_atlas import paint, render
+
+    levels = {k: float(v) for k, v in entry["areas"].items() if v is not None and math.isfinite(float(v))}
+    peak = float(entry.get("peak") or 0.0) or 1.0
+    if xyz_mm is not None and view != "ortho":
+        return trial_slice_png(levels, view, xyz_mm, threshold, convention, peak)
+    key = (run_id, entry["index"], "running", entry["t_s"])
+    with state.paint_lock:
+        img = state.painted.get(key)
+        if img is None:
+            img = paint.activation_map(levels)
+            state.painted[key] = img
+            while len(state.painted) > 2:
+                state.painted.popitem(last=False)
+    if view == "ortho":
+        return render.ortho_png(img, threshold=threshold, convention=convention, vmax=peak)
+    return render.slice_png(img, view=view, cut_mm=cut, threshold=threshold, convention=convention, vmax=peak)
+
+
 def parse_xyz(text: str | None) -> tuple[float, float, float] | None:
     if text is None:
         return None
@@ -435,10 +532,25 @@ async def trial_activation(request: Request, run_id: str = RunId, index: int = P
     """The trial's area activation at time ``t`` on the MRI template (the live and replay frame)."""
     state = get_scene(request)
     xyz_mm = parse_xyz(xyz)
-    png, t_frame = await run_in_threadpool(trial_activation_png, store, state, run_id, index, t, view, cut,
-                                           threshold, convention, xyz_mm)
+    service = getattr(request.app.state, "service", None)
+    entry = running_entry(service, run_id, index)
+    if entry is None:
+        try:
+            png, t_frame = await run_in_threadpool(trial_activation_png, store, state, run_id, index, t, view,
+                                                   cut, threshold, convention, xyz_mm)
+            return Response(png, media_type="image/png",
+                            headers={"Cache-Control": "private, max-age=60", "X-Fri-T-S": f"{t_frame:.3f}"})
+        except NotFound:
+            entry = running_entry(service, run_id, index)  # it may have started meanwhile
+            if entry is None:
+                raise
+    # A running trial: its newest frame (the live stream's), never cached: the stored trial differs
+    # (the visual areas' levels are written back into the samples taken while they worked).
+    png = await run_in_threadpool(running_activation_png, state, run_id, entry, view, cut, threshold,
+                                  convention, xyz_mm)
     return Response(png, media_type="image/png",
-                    headers={"Cache-Control": "private, max-age=60", "X-Fri-T-S": f"{t_frame:.3f}"})
+                    headers={"Cache-Control": "no-store", "X-Fri-T-S": f"{entry['t_s']:.3f}",
+                             "X-Fri-Source": "running"})
 
 
 def place_trials(trials: list[dict], events: list[dict], fine_dt_s: float,
