@@ -277,6 +277,17 @@ class Store:
                  "status": r["status"], "digest": r["digest"], "result": unpack(r["result"])}
                 for r in rows]
 
+    def trial(self, run_id: str, index: int) -> dict | None:
+        """One finished trial with its full result (one row), or None if it has not finished."""
+        r = self._db().execute(
+            "SELECT idx, condition, repetition, inputs, status, digest, result FROM trials"
+            " WHERE run_id=? AND idx=?", (run_id, int(index))).fetchone()
+        if r is None:
+            return None
+        return {"index": r["idx"], "condition": r["condition"], "repetition": r["repetition"],
+                "inputs": json.loads(r["inputs"]), "status": r["status"], "digest": r["digest"],
+                "result": None if r["result"] is None else unpack(r["result"])}
+
     def finished_indices(self, run_id: str) -> set[int]:
         rows = self._db().execute("SELECT idx FROM trials WHERE run_id=?", (run_id,)).fetchall()
         return {r["idx"] for r in rows}

@@ -99,7 +99,7 @@ class Console:
         page.on("pageerror", lambda e: self.errors.append(f"pageerror: {e}"))
 
 
-def shown_image_digest(page, selector: str) -> str:
+def shown_blob_digest(page, selector: str) -> str:
     """SHA-256 of the PNG bytes an <img> shows now (its blob: URL, read in the page)."""
     return page.evaluate("""async (sel) => {
         const img = document.querySelector(sel);
@@ -107,6 +107,47 @@ def shown_image_digest(page, selector: str) -> str:
         const d = await crypto.subtle.digest("SHA-256", buf);
         return Array.from(new Uint8Array(d)).map((b) => b.toString(16).padStart(2, "0")).join("");
     }""", selector)
+
+
+def shown_canvas_png(page, selector: str) -> bytes:
+    """The pixels a view's <canvas> shows now, as PNG bytes (read in the page)."""
+    import base64
+
+    url = page.evaluate("(sel) => document.querySelector(sel).toDataURL('image/png')", selector)
+    return base64.b64decode(url.split(",", 1)[1])
+
+
+def shown_image_digest(page, selector: str) -> str:
+    """SHA-256 of the RGBA pixels a view's canvas shows now."""
+    import hashlib
+
+    import numpy as np
+    from PIL import Image
+
+    return hashlib.sha256(np.asarray(Image.open(io.BytesIO(shown_canvas_png(page, selector))).convert("RGBA"))
+                          .tobytes()).hexdigest()
+
+
+def assert_painted_like_the_server(page, server: str, run_id: str, view: str) -> None:
+    """The page paints trial frames itself (static/js/painter.js); its pixels must be the server's
+    PNG of the same frame (/trials/{i}/activation.png with the same cut, threshold and scale)."""
+    import numpy as np
+    from PIL import Image
+    from urllib.parse import parse_qs
+
+    source = page.evaluate(f"document.querySelector('#view-{view}').dataset.source")
+    assert source.startswith("painted:"), source
+    q = {k: v[0] for k, v in parse_qs(source[len("painted:"):]).items()}
+    png = httpx.get(f"{server}/api/runs/{run_id}/trials/{q['trial']}/activation.png", timeout=30,
+                    params={"t": q["t"], "view": view, "xyz": q["xyz"], "threshold": q["threshold"],
+                            "convention": q["convention"]}).content
+    ours = np.asarray(Image.open(io.BytesIO(shown_canvas_png(page, f"#view-{view}"))).convert("RGB"), dtype=int)
+    theirs = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
+    assert ours.shape == theirs.shape
+    coloured = np.sum((theirs[:, :, 0] > theirs[:, :, 2] + 60))  # the hot overlay (red over grey anatomy)
+    assert coloured > 50, "the server's frame shows no activation: nothing to compare"
+    differ = np.sum(np.abs(ours - theirs).max(axis=2) > 2)
+    assert differ <= 0.002 * ours.shape[0] * ours.shape[1], f"{differ} pixels differ from the server's PNG"
 
 
 def wait_for_view(page, view: str, needle: str, timeout_ms=60_000):
@@ -212,6 +253,8 @@ def test_run_the_quick_protocol_and_replay_it(server, browser, tmp_path):
     wait_for_view(page, "axial", f"t={t_late:.3f}")
     page.wait_for_timeout(1500)
     late = shown_image_digest(page, "#view-axial")
+    for view in ("sagittal", "coronal", "axial"):
+        assert_painted_like_the_server(page, server, run_id, view)
     robot_late = page.locator(".scene-wrap").screenshot()
     (ARTIFACTS / "robot-early.png").write_bytes(robot_early)
     (ARTIFACTS / "robot-late.png").write_bytes(robot_late)
@@ -310,7 +353,7 @@ def test_compare_an_intact_and_a_lesioned_run(server, browser):
     for img in ("#compare-img-a", "#compare-img-b", "#compare-img-diff"):
         page.wait_for_function(f"(document.querySelector('{img}').src || '').startsWith('blob:')", timeout=60_000)
     page.wait_for_selector("#compare-table tbody tr")
-    assert shown_image_digest(page, "#compare-img-a") != shown_image_digest(page, "#compare-img-diff")
+    assert shown_blob_digest(page, "#compare-img-a") != shown_blob_digest(page, "#compare-img-diff")
     # The difference image is the server's A - B of the stored maps.
     want = httpx.get(f"{server}/api/compare/slices.png", params={
         "a": intact, "b": lesioned, "map": "activation:precision", "view": "ortho", "threshold": 0.1,
@@ -318,7 +361,7 @@ def test_compare_an_intact_and_a_lesioned_run(server, browser):
     assert want.status_code == 200
     import hashlib
 
-    assert shown_image_digest(page, "#compare-img-diff") == hashlib.sha256(want.content).hexdigest()
+    assert shown_blob_digest(page, "#compare-img-diff") == hashlib.sha256(want.content).hexdigest()
     # tms-aip takes AIP out from movement onset: less AIP work, so A - B > 0 there.
     cells = page.evaluate("""() => [...document.querySelectorAll('#compare-table tbody tr')]
         .map((tr) => [...tr.cells].map((c) => c.textContent))""")

@@ -76,9 +76,9 @@ def create_app(data_dir: Path | str, workers: int = 2, dask: str | None = None, 
         app.add_middleware(CORSMiddleware, allow_origins=cors_origins, allow_methods=["GET", "POST"],
                            allow_headers=["Authorization", "Content-Type"])
 
-    from fri_app.api import catalogue, health, live, protocols, results, runs
+    from fri_app.api import catalogue, health, live, painter, protocols, results, runs
 
-    for module in (health, catalogue, protocols, runs, results, live):
+    for module in (health, catalogue, protocols, runs, results, live, painter):
         app.include_router(module.router)
     if scene is not None and hasattr(scene, "router"):
         app.include_router(scene.router)

@@ -216,7 +216,8 @@ function onLiveFrame(frame) {
   if (frame.trial && frame.t_s !== null && frame.t_s !== undefined) {
     const index = frame.trial.index;
     $("live-note").textContent = `live: trial #${index} (${frame.trial.condition}) at t = ${Number(frame.t_s).toFixed(2)} s`;
-    mri.setTrialTime(index, Number(frame.t_s));
+    if (frame.levels && Object.keys(frame.levels).length) mri.showLevels(index, Number(frame.t_s), frame.levels);
+    else mri.setTrialTime(index, Number(frame.t_s));
     if ($("scene-follow").checked) scene.follow(index, Number(frame.t_s));
   }
 }

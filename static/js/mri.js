@@ -1,15 +1,19 @@
-// The three-view MRI panel (sagittal, coronal, axial; book Fig. 7.3). Each view is one PNG:
-//  - "trial":  a trial's area activation at simulated time t (live while a run goes, and replay)
-//              GET /api/runs/{id}/trials/{i}/activation.png
+// The three-view MRI panel (sagittal, coronal, axial; book Fig. 7.3). Each view is a <canvas>:
+//  - "trial":  a trial's area activation at simulated time t (live while a run goes, and replay),
+//              painted in the page (painter.js) from the frame's levels: no request per frame.
+//              A stored trial's series comes once from GET /api/runs/{id}/trials/{i}/levels; the
+//              pixels are those of GET /api/runs/{id}/trials/{i}/activation.png.
 //  - "bold":   simulated BOLD at scan time t of the study       GET /api/runs/{id}/slices.png
 //  - activation:<condition>, t:<contrast>, z:<contrast>         GET /api/runs/{id}/slices.png
 // Clicking a view moves the other two cuts to that point; arrow keys move a focused view's cut.
-import { query, imageURL } from "./api.js";
+import { get, query } from "./api.js";
+import { PlanePack } from "./painter.js";
 
 // The MNI template the renderer draws whole (fri_app/brain_atlas/render.py), in mm.
 const MNI_BOX = { x: [-98, 98], y: [-134, 98], z: [-72, 116] };
 const VIEW_CUT = { sagittal: "x", coronal: "y", axial: "z" };
-const MAX_FPS = 12;      // live and replay frames drawn per second, at most
+const MAX_FPS = 12;      // server-drawn frames (BOLD) per second, at most
+const LIVE_VMAX = 1;     // top of the colour scale for a running trial (its peak is not known yet)
 const THRESHOLDS = {           // slider range, step and default per kind of map
   level: { max: 1, step: 0.02, value: 0.1 },
   bold: { max: 2, step: 0.05, value: 0.3 },
@@ -41,8 +45,11 @@ export class MriPanel {
     this.inflight = 0;
     this.lastStart = -Infinity;
     this.pendingTimer = null;
-    this.loaded = {};       // view -> URL of the image now shown (tests read it)
+    this.loaded = {};       // view -> URL (or painted:…) of the image now shown (tests read it)
     this.imagesShown = 0;   // images drawn so far (bench/bench_dashboard.py reads it)
+    this.packs = new Map(); // "x,y,z|convention" -> PlanePack (or its promise)
+    this.series = new Map(); // "run|trial" -> {t_s, areas, peak} (or its promise)
+    this.liveLevels = null; // {trial, t, levels} of the newest live frame
     this.onMapChanged = null;
     mapSelect.addEventListener("change", () => { this.fitThreshold(); this.onMapChanged?.(this.map()); this.refresh(); });
     convention.addEventListener("change", () => this.refresh());
@@ -90,11 +97,10 @@ export class MriPanel {
   }
 
   clear(message) {
-    for (const img of Object.values(this.views)) {
-      if (img.src && img.src.startsWith("blob:")) URL.revokeObjectURL(img.src);
-      img.removeAttribute("src");
-      img.alt = message;
-      delete img.dataset.source;
+    for (const canvas of Object.values(this.views)) {
+      canvas.getContext("2d").clearRect(0, 0, canvas.width, canvas.height);
+      canvas.setAttribute("aria-label", message);
+      delete canvas.dataset.source;
     }
     this.loaded = {};
     this.caption.textContent = message;
@@ -138,7 +144,16 @@ export class MriPanel {
     const changed = trial !== this.trial || t !== this.trialT;
     this.trial = trial;
     this.trialT = t;
+    this.liveLevels = null;
     if (changed && this.map() === "trial") this.refreshLatest();
+  }
+
+  // A live frame brings its own levels: paint them (no request), on the 0–1 scale.
+  showLevels(trial, t, levels) {
+    this.trial = trial;
+    this.trialT = t;
+    this.liveLevels = { trial, t, levels };
+    if (this.map() === "trial") this.refreshLatest();
   }
 
   setStudyTime(t) {
@@ -154,6 +169,7 @@ export class MriPanel {
   // For a moving time: at most one set of images in flight, newer times replace older ones, and
   // at most MAX_FPS sets a second (the server's CPU is the simulation's too).
   refreshLatest() {
+    if (this.map() === "trial" && this.inflight === 0) { this.refresh(); return; }  // painted here: cheap
     const wait = this.lastStart + 1000 / MAX_FPS - performance.now();
     if (this.inflight > 0 || wait > 0) {
       this.dirty = true;
@@ -179,11 +195,82 @@ export class MriPanel {
     this.caption.textContent = this.describe();
     this.inflight += 1;
     try {
-      await Promise.all(Object.keys(this.views).map((v) => this.load(v, this.url(v))));
+      if (this.map() === "trial") await this.paintTrial();
+      else await Promise.all(Object.keys(this.views).map((v) => this.load(v, this.url(v))));
+    } catch (err) {
+      this.caption.textContent = err.message;
     } finally {
       this.inflight -= 1;
     }
     if (this.dirty) this.refreshLatest();
+  }
+
+  pack() {
+    const { x, y, z } = this.cuts;
+    const key = `${x},${y},${z}|${this.convention()}`;
+    if (!this.packs.has(key)) {
+      if (this.packs.size > 16) this.packs.delete(this.packs.keys().next().value);
+      const p = PlanePack.load(this.cuts, this.convention());
+      this.packs.set(key, p);
+      p.then((pack) => this.packs.set(key, pack), () => this.packs.delete(key));
+    }
+    return this.packs.get(key);
+  }
+
+  trialSeries(trial) {
+    const key = `${this.runId}|${trial}`;
+    if (!this.series.has(key)) {
+      if (this.series.size > 32) this.series.delete(this.series.keys().next().value);
+      const p = get(`/api/runs/${this.runId}/trials/${trial}/levels`);
+      this.series.set(key, p);
+      p.then((s) => this.series.set(key, s), () => this.series.delete(key));
+    }
+    return this.series.get(key);
+  }
+
+  // The frame of a stored trial at t (the server's rule: the last sample at or before t).
+  static frameAt(series, t) {
+    const ts = series.t_s;
+    let lo = 0, hi = ts.length;
+    while (lo < hi) { const mid = (lo + hi) >> 1; if (ts[mid] <= t) lo = mid + 1; else hi = mid; }
+    const k = Math.max(0, Math.min(ts.length - 1, lo - 1));
+    const levels = {};
+    for (const [key, vals] of Object.entries(series.areas)) {
+      if (k < vals.length && vals[k] !== null && Number.isFinite(vals[k])) levels[key] = vals[k];
+    }
+    return { levels, t: ts[k] };
+  }
+
+  async paintTrial() {
+    const trial = this.trial ?? 0;
+    const live = this.liveLevels && this.liveLevels.trial === trial ? this.liveLevels : null;
+    let levels, t, vmax;
+    if (live) {
+      ({ levels, t } = live);
+      vmax = LIVE_VMAX;
+    } else {
+      const series = await this.trialSeries(trial);
+      ({ levels, t } = MriPanel.frameAt(series, this.trialT));
+      vmax = series.peak;
+    }
+    const pack = await this.pack();
+    const { x, y, z } = this.cuts;
+    const source = `painted:trial=${trial}&t=${Number(this.trialT).toFixed(3)}&frame_t=${Number(t).toFixed(3)}` +
+      `&xyz=${x},${y},${z}&threshold=${this.threshold()}&convention=${this.convention()}&vmax=${vmax}` +
+      (live ? "&live=1" : "");
+    const threshold = this.threshold();
+    for (const [view, canvas] of Object.entries(this.views)) {
+      const image = pack.paint(view, levels, threshold, vmax);
+      if (canvas.width !== image.width || canvas.height !== image.height) {
+        canvas.width = image.width;
+        canvas.height = image.height;
+      }
+      canvas.getContext("2d").putImageData(image, 0, 0);
+      canvas.dataset.source = source;
+      canvas.setAttribute("aria-label", `${view} slice: ${this.describe()}`);
+      this.loaded[view] = source;
+      this.imagesShown += 1;
+    }
   }
 
   // Newest request wins: a slow answer never overwrites a newer one.
@@ -191,19 +278,27 @@ export class MriPanel {
     const seq = ++this.seq;
     this.pending[view] = seq;
     try {
-      const objectUrl = await imageURL(url);
-      if (this.pending[view] !== seq) { URL.revokeObjectURL(objectUrl); return; }
-      const img = this.views[view];
-      const old = img.src;
-      img.src = objectUrl;
-      img.dataset.source = url;
-      img.alt = `${view} slice: ${this.describe()}`;
+      const response = await fetch(url);
+      if (!response.ok) {
+        const body = await response.json().catch(() => null);
+        throw new Error(body?.error ?? body?.detail ?? `HTTP ${response.status}`);
+      }
+      const bitmap = await createImageBitmap(await response.blob());
+      if (this.pending[view] !== seq) { bitmap.close(); return; }
+      const canvas = this.views[view];
+      if (canvas.width !== bitmap.width || canvas.height !== bitmap.height) {
+        canvas.width = bitmap.width;
+        canvas.height = bitmap.height;
+      }
+      canvas.getContext("2d").drawImage(bitmap, 0, 0);
+      bitmap.close();
+      canvas.dataset.source = url;
+      canvas.setAttribute("aria-label", `${view} slice: ${this.describe()}`);
       this.loaded[view] = url;
       this.imagesShown += 1;
-      if (old && old.startsWith("blob:")) URL.revokeObjectURL(old);
     } catch (err) {
       if (this.pending[view] !== seq) return;
-      this.views[view].alt = err.message;
+      this.views[view].setAttribute("aria-label", err.message);
       this.caption.textContent = err.message;
     }
   }
