@@ -14,6 +14,7 @@ import gzip
 import io
 import json
 import math
+import queue
 import re
 import threading
 import zipfile
@@ -92,6 +93,11 @@ class _Cache:
                     self._items.popitem(last=False)
             return res
 
+    def peek(self, run_id: str):
+        """The analysis if it is in memory, else None (never analyses)."""
+        with self._lock:
+            return self._items.get(run_id)
+
     def drop(self, run_id: str) -> None:
         with self._lock:
             self._items.pop(run_id, None)
@@ -131,17 +137,24 @@ class _StoredMaps:
             if key in self._decoded:
                 self._decoded.move_to_end(key)
                 return self._decoded[key]
-        import nibabel as nib
-
-        art = self.store.get_artifact(self.run_id, f"map:{name}")
-        if art is None:
-            raise NotFound(f"map {name!r} of run {self.run_id} is not stored")
-        img = nib.Nifti1Image.from_bytes(gzip.decompress(art[1]))
+        img = self.decode(name)
         with self._lock:
             self._decoded[key] = img
             while len(self._decoded) > self.KEEP:
                 self._decoded.popitem(last=False)
         return img
+
+
+    def decode(self, name: str):
+        """The map decoded from the store, not kept (its prepared form is kept instead)."""
+        import nibabel as nib
+
+        if name not in self.names:
+            raise KeyError(name)
+        art = self.store.get_artifact(self.run_id, f"map:{name}")
+        if art is None:
+            raise NotFound(f"map {name!r} of run {self.run_id} is not stored")
+        return nib.Nifti1Image.from_bytes(gzip.decompress(art[1]))
 
 
 def _slim(store: Store, run_id: str, res) -> None:
@@ -433,6 +446,11 @@ def check_map_name(name: str) -> str:
 def get_map(store: Store, run_id: str, name: str, t_s: float | None = None):
     """A NIfTI image: ``activation:<condition>``, ``t:<contrast>``, ``z:<contrast>`` or ``bold``
     (simulated BOLD at ``t_s``; the middle of the run when not given)."""
+    return _get_map(store, run_id, name, t_s, keep=True)
+
+
+def _get_map(store: Store, run_id: str, name: str, t_s: float | None, keep: bool):
+    """get_map; ``keep=False``: a stored map is decoded for this caller only."""
     check_map_name(name)
     stored_analysis(store, run_id)  # 404 until the run is analysed
     res = CACHE.get(store, run_id)
@@ -446,7 +464,7 @@ def get_map(store: Store, run_id: str, name: str, t_s: float | None = None):
     maps = _get(res, "maps") or {}
     if name not in maps:
         raise NotFound(f"no map {name!r} in this run; maps: {', '.join(sorted(maps)) or 'none'}, bold")
-    return maps[name]
+    return maps[name] if keep or not isinstance(maps, _StoredMaps) else maps.decode(name)
 
 
 _STORES: dict[str, Store] = {}
@@ -485,8 +503,8 @@ def _to_bytes(img) -> bytes:
 
 class _PngCache:
     """Rendered slices by (store, run, digest, parameters): a byte budget, least recent evicted;
-    one render per key at a time (others wait for it), at most ``slots`` renders at once — each
-    resamples a map to the 1 mm template (~35-70 MB), so 20 clients must not render 20 at once."""
+    one render per key at a time (others wait for it). ``slots`` bounds the drawings at once
+    (the machine has few cores; a drawing of a prepared map is CPU only)."""
 
     def __init__(self, budget_bytes: int = 128 * 2**20, slots: int = 2) -> None:
         self.budget = budget_bytes
@@ -494,7 +512,7 @@ class _PngCache:
         self._items: OrderedDict[tuple, bytes] = OrderedDict()
         self._lock = threading.Lock()
         self._keys: dict[tuple, threading.Lock] = {}
-        self._slots = threading.BoundedSemaphore(slots)
+        self.slots = threading.BoundedSemaphore(slots)
 
     def peek(self, key: tuple) -> bytes | None:
         with self._lock:
@@ -510,32 +528,145 @@ class _PngCache:
                 return self._items[key]
             key_lock = self._keys.setdefault(key, threading.Lock())
         with key_lock:
-            with self._lock:
-                if key in self._items:
-                    return self._items[key]
-            with self._slots:
+            try:
+                with self._lock:
+                    if key in self._items:
+                        return self._items[key]
                 png = render()
-            with self._lock:
-                self._items[key] = png
-                self.used += len(png)
-                while self.used > self.budget and len(self._items) > 1:
-                    _, old = self._items.popitem(last=False)
-                    self.used -= len(old)
-                self._keys.pop(key, None)
-            return png
+                with self._lock:
+                    self._items[key] = png
+                    self.used += len(png)
+                    while self.used > self.budget and len(self._items) > 1:
+                        _, old = self._items.popitem(last=False)
+                        self.used -= len(old)
+                return png
+            finally:  # also after a failed render (a 404 map): no lock left behind per bad key
+                with self._lock:
+                    self._keys.pop(key, None)
+
+
+class _PreparedMaps:
+    """Maps ready to draw (``render.Prepared``: on the 1 mm grid, NaN as 0, with their extremes)
+    by (store, run, digest, name, t). A cold slice of a prepared map is a plane, a colour lookup
+    and a PNG (a few ms) instead of decoding the stored 1 mm map, or resampling a BOLD scan to
+    1 mm, and searching 8.7 M voxels for the peak (~100-200 ms).
+
+    A byte budget (a 1 mm map is 35 MB; a BOLD scan stays on its coarse grid, ~1.3 MB, each
+    plane resampled exactly when drawn), least recent evicted; one preparation per key at a
+    time and at most ``slots`` at once (each decodes ~70 MB transiently). After a run's first
+    slice request a background thread prepares its other maps, one at a time, while they fit
+    in the budget without evicting anything."""
+
+    def __init__(self, budget_bytes: int = 320 * 2**20, slots: int = 2) -> None:
+        self.budget = budget_bytes
+        self.used = 0
+        self._items: OrderedDict[tuple, Any] = OrderedDict()
+        self._lock = threading.Lock()
+        self._keys: dict[tuple, threading.Lock] = {}
+        self._slots = threading.BoundedSemaphore(slots)
+        self._jobs: queue.Queue = queue.Queue()
+        self._scheduled: OrderedDict[tuple, None] = OrderedDict()
+        self._worker: threading.Thread | None = None
+
+    def get(self, key: tuple, load, planes: bool = False, background: bool = False):
+        """The prepared map of ``load()`` (a Nifti1Image); ``background``: None instead of
+        preparing one that does not fit in what is left of the budget."""
+        from fri_app.brain_atlas import render
+
+        with self._lock:
+            if key in self._items:
+                self._items.move_to_end(key)
+                return self._items[key]
+            key_lock = self._keys.setdefault(key, threading.Lock())
+        with key_lock:
+            try:
+                with self._lock:
+                    if key in self._items:
+                        return self._items[key]
+                    if background and self.used + _map_bytes() > self.budget:
+                        return None
+                with self._slots:
+                    prepared = render.prepare(load(), planes=planes)
+                with self._lock:
+                    self._items[key] = prepared
+                    self.used += prepared.nbytes
+                    while self.used > self.budget and len(self._items) > 1:
+                        _, old = self._items.popitem(last=False)
+                        self.used -= old.nbytes
+                return prepared
+            finally:
+                with self._lock:
+                    self._keys.pop(key, None)
+
+    def schedule(self, store: Store, run_id: str, digest: str | None) -> None:
+        """Prepare the run's maps in the background (once per run and digest)."""
+        run_key = (str(store.path), run_id, digest)
+        with self._lock:
+            if run_key in self._scheduled:
+                return
+            self._scheduled[run_key] = None
+            while len(self._scheduled) > 256:
+                self._scheduled.popitem(last=False)
+            self._jobs.put((store, run_id, digest))
+            if self._worker is None or not self._worker.is_alive():
+                self._worker = threading.Thread(target=self._work, name="fri-prepare-maps",
+                                                daemon=True)
+                self._worker.start()
+
+    def _work(self) -> None:
+        while True:
+            store, run_id, digest = self._jobs.get()
+            res = CACHE.peek(run_id)  # never analyse a run again just to prepare its maps
+            if res is None:
+                continue
+            for name in [*sorted(_get(res, "maps") or {}), "bold"]:
+                try:
+                    if _prepared_map(store, run_id, digest, name, None, background=True) is None:
+                        break  # the budget is full: later requests prepare what they need
+                except Exception:  # noqa: BLE001 — the request for this map reports the error
+                    continue
+
+    def clear(self) -> None:
+        with self._lock:
+            self._items.clear()
+            self._scheduled.clear()
+            self.used = 0
+
+
+@functools.lru_cache(maxsize=1)
+def _map_bytes() -> int:
+    """The size of one prepared 1 mm map (float32 on the template grid)."""
+    from fri_app.brain_atlas import template
+
+    return 4 * math.prod(template.load_template().shape)
 
 
 PNG_CACHE = _PngCache()
+PREPARED = _PreparedMaps()
 _FRAME_TIMES: dict[tuple, list[float]] = {}
 
 
-def _render(store: Store, run_id: str, name: str, view: str, cut, t_s, threshold, convention) -> bytes:
-    img = get_map(store, run_id, name, t_s)
+def _prepared_map(store: Store, run_id: str, digest: str | None, name: str, t_s,
+                  background: bool = False):
+    """A map as ``render.Prepared`` (``t_s`` only for bold: one per scan)."""
+    t_s = t_s if name == "bold" else None
+    return PREPARED.get((str(store.path), run_id, digest, name, t_s),
+                        lambda: _get_map(store, run_id, name, t_s, keep=False),
+                        planes=name == "bold", background=background)
+
+
+def _render(store: Store, run_id: str, digest: str | None, name: str, view: str, cut, t_s,
+            threshold, convention, schedule: bool = False) -> bytes:
+    img = _prepared_map(store, run_id, digest, name, t_s)
+    if schedule:  # the run is analysed and this map exists: prepare the others meanwhile
+        PREPARED.schedule(store, run_id, digest)
     from fri_app.brain_atlas import render
 
-    if view == "ortho":
-        return render.ortho_png(img, cut_mm=cut, threshold=threshold, convention=convention)
-    return render.slice_png(img, view=view, cut_mm=cut, threshold=threshold, convention=convention)
+    with PNG_CACHE.slots:
+        if view == "ortho":
+            return render.ortho_png(img, cut_mm=cut, threshold=threshold, convention=convention)
+        return render.slice_png(img, view=view, cut_mm=cut, threshold=threshold,
+                                convention=convention)
 
 
 def _frame_times(store: Store, run_id: str, digest: str | None) -> list[float]:
@@ -594,10 +725,17 @@ def cached_slice(store: Store, run_id: str, name: str, view: str = "ortho", cut=
 def slice_png(store: Store, run_id: str, name: str, view: str = "ortho", cut=None,
               t_s: float | None = None, threshold: float | None = None,
               convention: str = "neurological") -> bytes:
-    """PNG of a map (cached per run, digest and parameters: a stored run never changes)."""
+    """PNG of a map (cached per run, digest and parameters: a stored run never changes). The
+    first request of a run has its other maps prepared in the background."""
+    return _slice_png(store, run_id, name, view, cut, t_s, threshold, convention, schedule=True)
+
+
+def _slice_png(store: Store, run_id: str, name: str, view: str, cut, t_s, threshold, convention,
+               schedule: bool) -> bytes:
     key = _slice_key(store, run_id, name, view, cut, t_s, threshold, convention)
-    _, _, _, name, view, cut, t_s, threshold, convention = key
-    return PNG_CACHE.get(key, lambda: _render(store, run_id, name, view, cut, t_s, threshold, convention))
+    _, _, digest, name, view, cut, t_s, threshold, convention = key
+    return PNG_CACHE.get(key, lambda: _render(store, run_id, digest, name, view, cut, t_s,
+                                              threshold, convention, schedule))
 
 
 def clusters(store: Store, run_id: str, contrast: str | None) -> dict:
@@ -639,7 +777,8 @@ def export_files(store: Store, run_id: str) -> dict[str, bytes]:
             if name == "bold":
                 continue
             files[f"maps/{safe_file_name(name)}.nii.gz"] = map_nifti(store, run_id, name)
-            files[f"slices/{safe_file_name(name)}.png"] = slice_png(store, run_id, name)
+            files[f"slices/{safe_file_name(name)}.png"] = _slice_png(  # no background work:
+                store, run_id, name, "ortho", None, None, None, "neurological", schedule=False)
     files["report.md"] = report_md(run, summary, sorted(files)).encode()
     return files
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -121,6 +122,127 @@ def _finite(data: np.ndarray) -> tuple[np.ndarray, Extremes]:
         data = np.nan_to_num(data, nan=0.0, posinf=0.0, neginf=0.0)
         ext = Extremes.of(data)
     return data, ext
+
+
+class _CoarsePlanes:
+    """A map on an axis-aligned coarse grid seen as the 1 mm template volume, one plane at a
+    time: ``vol[i, :, :]``, ``vol[:, j, :]`` and ``vol[:, :, k]`` give exactly (bit for bit) the
+    plane of ``template.to_template_grid(data, affine)`` — the same three linear passes in the
+    same order, each restricted to the two source planes the wanted one is made of."""
+
+    def __init__(self, data: np.ndarray, affine: np.ndarray, clean: bool) -> None:
+        tpl = template.load_template()
+        self.src = np.asarray(data, dtype=np.float32)
+        self.affine = np.asarray(affine, dtype=float)
+        self.m = np.linalg.inv(affine) @ tpl.affine  # template voxel -> source voxel
+        self.shape = tuple(tpl.shape)
+        self.clean = clean  # the volume had NaN/inf: paint them as 0, as _finite does
+        self.nbytes = self.src.nbytes
+
+    @staticmethod
+    def usable(data: np.ndarray, affine: np.ndarray) -> bool:
+        """True when to_template_grid would take its separable path for this grid."""
+        tpl = template.load_template()
+        if data.ndim != 3 or (data.shape == tpl.shape and np.allclose(affine, tpl.affine)):
+            return False
+        m = np.linalg.inv(affine) @ tpl.affine
+        return bool(np.allclose(m[:3, :3], np.diag(np.diag(m[:3, :3]))))
+
+    def _weights(self, axis: int, n_src: int):
+        """template._upsample_axis's sample positions and weights along one axis."""
+        n_out = self.shape[axis]
+        s = self.m[axis, axis] * np.arange(n_out) + self.m[axis, 3]
+        inside = (s >= -1e-9) & (s <= n_src - 1 + 1e-9)
+        s = np.clip(s, 0, n_src - 1)
+        i0 = np.minimum(np.floor(s).astype(int), max(n_src - 2, 0))
+        w = (s - i0).astype(np.float32)
+        i1 = np.minimum(i0 + 1, n_src - 1)
+        return i0, i1, w, inside.astype(np.float32)
+
+    def _pass(self, src: np.ndarray, axis: int, n_src: int, at: int | None) -> np.ndarray:
+        i0, i1, w, inside = self._weights(axis, n_src)
+        if at is not None:  # only output index ``at``: src holds just its two source planes
+            i0, i1, w, inside = (np.array([0]), np.array([0 if i1[at] == i0[at] else 1]),
+                                 w[at:at + 1], inside[at:at + 1])
+        shape = [1] * src.ndim
+        shape[axis] = w.size
+        w = w.reshape(shape)
+        out = np.take(src, i0, axis=axis) * (1 - w) + np.take(src, i1, axis=axis) * w
+        return out * inside.reshape(shape)
+
+    def plane(self, axis: int, index: int) -> np.ndarray:
+        n_src = self.src.shape[axis]
+        i0, i1, _, _ = self._weights(axis, n_src)
+        out = np.take(self.src, sorted({int(i0[index]), int(i1[index])}), axis=axis)
+        for a in range(3):
+            out = self._pass(out, a, self.src.shape[a], index if a == axis else None)
+        out = np.ascontiguousarray(np.take(out, 0, axis=axis), dtype=np.float32)
+        if self.clean:
+            out = np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+        return out
+
+    def volume(self) -> np.ndarray:
+        """The whole 1 mm volume (as _finite(_map_on_template(img)) gives it)."""
+        out = template.to_template_grid(self.src, self.affine)
+        return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0) if self.clean else out
+
+    def __getitem__(self, key):
+        for axis, k in enumerate(key):
+            if not isinstance(k, slice):
+                return self.plane(axis, int(k))
+        raise TypeError("index one plane: vol[i, :, :], vol[:, j, :] or vol[:, :, k]")
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A map ready to draw: on the 1 mm template grid, NaN/inf as 0, with its extremes — what
+    every view of it needs. Pass it wherever an image is taken (:func:`ortho_png`,
+    :func:`slice_png`, ...): the output is byte-identical and skips the resample and the two
+    passes over 8.7 M voxels. Make one with :func:`prepare`.
+
+    ``data`` is the 1 mm volume, or (``prepare(img, planes=True)`` for a coarse map) the coarse
+    map itself, each plane resampled exactly when a view needs it (a few ms)."""
+
+    data: Any
+    ext: Extremes
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.data.nbytes)
+
+
+def prepare(img, planes: bool = False) -> Prepared:
+    """The map of a NIfTI image on the template grid with its extremes (see :class:`Prepared`).
+
+    Parameters
+    ----------
+    img : a 3-D Nifti1Image in MNI space (or a Prepared, returned as it is).
+    planes : keep a coarse, axis-aligned map coarse and resample only the planes drawn (the
+        extremes still come from the whole 1 mm volume, made once and dropped).
+
+    Example
+    -------
+    >>> p = prepare(img); slice_png(p, view="axial", cut_mm=20) == slice_png(img, view="axial", cut_mm=20)  # doctest: +SKIP
+    True
+    """
+    if isinstance(img, Prepared):
+        return img
+    fine = _map_on_template(img)
+    data, ext = _finite(fine)
+    if planes:
+        src = np.asanyarray(img.dataobj)
+        src = src[..., 0] if src.ndim == 4 and src.shape[3] == 1 else src
+        if _CoarsePlanes.usable(src, img.affine):  # _finite cleaned the volume: clean planes too
+            return Prepared(_CoarsePlanes(src, img.affine, clean=data is not fine), ext)
+    data = np.ascontiguousarray(data)  # a Fortran-ordered map: argmax/argmin would copy it
+    return Prepared(data, ext)
+
+
+def _prepared(img) -> tuple[Any, Extremes]:
+    """(map on the template grid, its extremes): from a Prepared as it is, else computed."""
+    if isinstance(img, Prepared):
+        return img.data, img.ext
+    return _finite(_map_on_template(img))
 
 
 def _scale(data: np.ndarray, threshold, vmax, ext: Extremes | None = None) -> Scale:
@@ -280,7 +402,7 @@ def ortho_array(img, cut_mm=None, threshold=None, convention="neurological", vma
                 zoom=2, title="", crosshair=True) -> tuple[np.ndarray, Layout]:
     """The 3-view image as a BGR array and its layout (see :func:`ortho_png`)."""
     _check(convention)
-    data, ext = _finite(_map_on_template(img))
+    data, ext = _prepared(img)
     anat = _anatomy_u8()
     sc = _scale(data, threshold, vmax, ext)
     ijk, mm = _cut_index(data, cut_mm, ext)
@@ -334,7 +456,7 @@ def ortho_png(img, cut_mm=None, threshold=None, convention="neurological", vmax=
 def slice_array(img, view="axial", cut_mm=None, threshold=None, convention="neurological",
                 vmax=None, zoom=2, crosshair=True) -> np.ndarray:
     _check(convention, view)
-    data, ext = _finite(_map_on_template(img))
+    data, ext = _prepared(img)
     sc = _scale(data, threshold, vmax, ext)
     ijk, mm = _resolve_cut(data, view, cut_mm, ext)
     return _panel(data, _anatomy_u8(), view, ijk, mm, sc, convention, zoom, crosshair)
@@ -361,7 +483,9 @@ def mosaic_png(img, view="axial", cuts_mm=None, n_cuts=6, threshold=None,
                convention="neurological", vmax=None, zoom=1, columns=None) -> bytes:
     """Several cuts of one view side by side (default: ``n_cuts`` evenly through the map)."""
     _check(convention, view)
-    data, ext = _finite(_map_on_template(img))
+    data, ext = _prepared(img)
+    if isinstance(data, _CoarsePlanes):  # the cuts are chosen over the whole volume
+        data = data.volume()
     sc = _scale(data, threshold, vmax, ext)
     axis = VIEWS.index(view)
     tpl = template.load_template()

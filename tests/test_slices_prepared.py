@@ -1,0 +1,182 @@
+"""Prepared maps (render.Prepared, results.PREPARED): a slice drawn from a prepared map is byte
+for byte the slice drawn from the image, for 1 mm maps and for coarse BOLD scans whose planes are
+resampled one at a time; the service's cache of prepared maps (background preparation, byte
+budget, errors) on a real store with a real analysis."""
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from fri_app import results, runner
+from fri_app.brain_atlas import paint, render, template
+from fri_app.errors import NotFound, UserError
+from fri_app.store import Store
+from tests.service_helpers import tiny_protocol, tiny_trial
+
+CASES = [dict(view="axial"), dict(view="axial", cut_mm=20.0, convention="radiological"),
+         dict(view="sagittal", cut_mm=-30.0, threshold=0.2), dict(view="coronal", cut_mm=(10, -20, 30)),
+         dict(view="coronal", convention="radiological", vmax=0.5)]
+
+
+def _coarse_scan(seed: int, nan: bool = False):
+    """A signed map on the 3 mm scan grid (as study.bold_at makes), optionally with NaN/inf."""
+    g = template.grid(3)
+    rng = np.random.default_rng(seed)
+    vol = np.zeros(g.shape, dtype=np.float32)
+    vol[g.brain] = rng.normal(0, 1, int(g.brain.sum())).astype(np.float32)
+    if nan:
+        vol[30, 40, 30], vol[10, 10, 10], vol[20, 50, 40] = np.nan, np.inf, -np.inf
+    return template.make_image(vol, g.affine)
+
+
+def _same_pngs(img, prepared) -> None:
+    for kw in CASES:
+        assert render.slice_png(prepared, **kw) == render.slice_png(img, **kw), kw
+    assert render.ortho_png(prepared) == render.ortho_png(img)
+    assert render.ortho_png(prepared, cut_mm=(-40, -50, 50), threshold=0.3, title="x") == \
+        render.ortho_png(img, cut_mm=(-40, -50, 50), threshold=0.3, title="x")
+    assert render.mosaic_png(prepared, view="coronal") == render.mosaic_png(img, view="coronal")
+
+
+def test_prepared_1mm_map_draws_the_same_bytes():
+    img = paint.activation_map({"AIP_L": 0.9, "V1_R": 0.4, "PMv_L": 0.6})
+    prepared = render.prepare(img)
+    assert isinstance(prepared.data, np.ndarray) and prepared.data.flags["C_CONTIGUOUS"]
+    assert prepared.nbytes == 4 * int(np.prod(template.load_template().shape))
+    assert render.prepare(prepared) is prepared
+    _same_pngs(img, prepared)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+@pytest.mark.parametrize("nan", [False, True])
+def test_coarse_scan_planes_are_exactly_the_1mm_resample(nan):
+    img = _coarse_scan(1, nan)
+    prepared = render.prepare(img, planes=True)
+    assert not isinstance(prepared.data, np.ndarray)  # kept coarse: ~1/27 of the 1 mm volume
+    assert prepared.nbytes < 2 * 2**20
+    full, ext = render._finite(render._map_on_template(img))
+    assert (ext.i_min, ext.i_max, ext.lo, ext.hi) == \
+        (prepared.ext.i_min, prepared.ext.i_max, prepared.ext.lo, prepared.ext.hi)
+    for axis in range(3):
+        n = full.shape[axis]
+        for index in (0, 1, 2, 3, n // 2, n - 3, n - 2, n - 1):
+            plane = prepared.data.plane(axis, index)
+            want = np.ascontiguousarray(np.take(full, index, axis=axis))
+            assert plane.shape == want.shape and plane.tobytes() == want.tobytes(), (axis, index)
+    assert np.isfinite(full).all()
+    _same_pngs(img, prepared)
+
+
+def test_prepared_1mm_map_with_nan_and_planes_flag():
+    """planes=True on a map already on the template grid keeps the whole (cleaned) volume."""
+    img = paint.activation_map({"AIP_L": 0.9})
+    data = np.asarray(img.dataobj, dtype=np.float32).copy()
+    data[50, 60, 70] = np.nan
+    img = template.make_image(data, img.affine)
+    prepared = render.prepare(img, planes=True)
+    assert isinstance(prepared.data, np.ndarray) and np.isfinite(prepared.data).all()
+    _same_pngs(img, prepared)
+
+
+# ------------------------------------------------------------------ the service's cache
+
+@pytest.fixture(scope="module")
+def analysed(tmp_path_factory):
+    """A run of the quick protocol (4 mm scans) from the tiny trial, analysed in this process."""
+    from fri_app import protocol
+
+    store = Store(tmp_path_factory.mktemp("prepared"))
+    proto = tiny_protocol()
+    trials = protocol.expand(proto, seed=proto["seed"], trials_per_condition=proto["trials_per_condition"])
+    run_id = store.create_run(proto, proto["seed"], proto["trials_per_condition"], len(trials))
+    for trial in trials:
+        res = tiny_trial(trial["inputs"] if "inputs" in trial else trial)
+        store.put_trial(run_id, trial, "done", res, runner.outcome_of(res), runner.trial_digest(res))
+    assert runner.finish_run(store, run_id) == "done"
+    return store, run_id
+
+
+def _plain(store, run_id, name, view="ortho", cut=None, t_s=None, threshold=None,
+           convention="neurological") -> bytes:
+    """Today's path: the image from get_map drawn by render directly."""
+    key = results._slice_key(store, run_id, name, view, cut, t_s, threshold, convention)
+    img = results.get_map(store, run_id, name, key[6])
+    cut = results.parse_cut(cut)
+    if view == "ortho":
+        return render.ortho_png(img, cut_mm=cut, threshold=threshold, convention=convention)
+    return render.slice_png(img, view=view, cut_mm=cut, threshold=threshold, convention=convention)
+
+
+def _wait_prepared(store, run_id, n, timeout=60):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        with results.PREPARED._lock:
+            keys = [k for k in results.PREPARED._items if k[1] == run_id]
+        if len(keys) >= n:
+            return keys
+        time.sleep(0.05)
+    raise AssertionError(f"only {len(keys)} maps prepared")
+
+
+def test_service_slices_are_the_plain_renders_and_the_run_is_prepared(analysed):
+    store, run_id = analysed
+    results.PREPARED.clear()
+    results.PNG_CACHE._items.clear()
+    results.PNG_CACHE.used = 0
+    names = results.stored_analysis(store, run_id)["maps"]
+    assert "bold" in names and any(n.startswith("t:") for n in names)
+    times = results.stored_analysis(store, run_id)["frame_times_s"]
+    first = results.slice_png(store, run_id, names[0])
+    assert first == _plain(store, run_id, names[0])
+    # the first request had the run's other maps (and bold at its default scan) prepared
+    keys = _wait_prepared(store, run_id, len(names))
+    assert {k[3] for k in keys} == set(names)
+    for name in names:
+        for view, cut, conv in (("axial", "20", "radiological"), ("sagittal", None, "neurological"),
+                                ("ortho", "10,-20,30", "neurological")):
+            t_s = times[3] + 0.2 if name == "bold" else None  # snapped to the scan time
+            png = results.slice_png(store, run_id, name, view, cut, t_s, 0.05, conv)
+            assert png == _plain(store, run_id, name, view, cut, t_s, 0.05, conv), (name, view)
+    # BOLD at a scan time is kept on the coarse grid (one entry per scan)
+    bold = [v for k, v in results.PREPARED._items.items() if k[1] == run_id and k[3] == "bold"]
+    assert len(bold) == 2 and all(p.nbytes < 2 * 2**20 for p in bold)
+
+
+def test_bad_requests_stay_typed_errors_and_leave_no_lock(analysed):
+    store, run_id = analysed
+    with pytest.raises(NotFound):
+        results.slice_png(store, run_id, "activation:nothing")
+    with pytest.raises(UserError):
+        results.slice_png(store, run_id, "bold", t_s=1e5)
+    assert not results.PNG_CACHE._keys and not results.PREPARED._keys
+
+
+def test_the_budget_bounds_the_memory_and_the_background(analysed):
+    store, run_id = analysed
+    one = results._map_bytes()
+    cache = results._PreparedMaps(budget_bytes=int(2.5 * one))
+    names = [n for n in results.stored_analysis(store, run_id)["maps"] if n != "bold"]
+    assert len(names) >= 3
+    load = {n: (lambda n=n: results._get_map(store, run_id, n, None, keep=False)) for n in names}
+    for n in names[:2]:
+        assert cache.get(("k", n), load[n]) is not None
+    assert cache.get(("k", names[2]), load[names[2]], background=True) is None  # would evict
+    assert cache.used == 2 * one
+    got = cache.get(("k", names[2]), load[names[2]])  # a request evicts the least recent
+    assert got.nbytes == one and cache.used == 2 * one and ("k", names[0]) not in cache._items
+    # concurrent requests for one map prepare it once
+    cache = results._PreparedMaps(budget_bytes=4 * one)
+    calls, out = [], []
+
+    def loader():
+        calls.append(1)
+        time.sleep(0.2)
+        return load[names[0]]()
+
+    threads = [threading.Thread(target=lambda: out.append(cache.get(("k", 0), loader))) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(calls) == 1 and len({id(p) for p in out}) == 1
