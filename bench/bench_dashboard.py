@@ -228,7 +228,7 @@ def main() -> int:
                 "no_browser": measured(headless_run, proc.pid, url, args.protocol, args.trials),
                 "dashboard": measured(browser_run, proc.pid, url, args.protocol, args.trials, False),
                 "dashboard_slow_network": measured(browser_run, proc.pid, url, args.protocol, args.trials, True),
-                "replay_10_fps_timer": replay_rates(url),
+                "replay_20_steps_per_s": replay_rates(url),
             }
         finally:
             proc.terminate()

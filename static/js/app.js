@@ -342,7 +342,7 @@ function play() {
     if (t >= Number(scrub.max)) { t = Number(scrub.max); pause(); }
     scrub.value = String(t);
     seek(t);
-  }, 100);
+  }, 50);   // 20 steps a second: the brain is painted in the page; the robot is paced by scene.js
 }
 
 function pause() {
