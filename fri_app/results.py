@@ -86,11 +86,13 @@ class _Cache:
                 if run_id in self._items:
                     return self._items[run_id]
             res = _analyse(store, run_id)
+            fresh = dict(_get(res, "maps") or {})  # still in memory: _slim moves them to the store
             _slim(store, run_id, res)
             with self._lock:
                 self._items[run_id] = res
                 while len(self._items) > self.size:
                     self._items.popitem(last=False)
+            PREPARED.schedule(store, run_id, images=fresh)  # ready to draw before it is asked
             return res
 
     def peek(self, run_id: str):
@@ -547,15 +549,17 @@ class _PngCache:
 
 class _PreparedMaps:
     """Maps ready to draw (``render.Prepared``: on the 1 mm grid, NaN as 0, with their extremes)
-    by (store, run, digest, name, t). A cold slice of a prepared map is a plane, a colour lookup
+    by (store, run, name, t), for the run's analysis in memory (a new analysis of the run drops
+    them). A cold slice of a prepared map is a plane, a colour lookup
     and a PNG (a few ms) instead of decoding the stored 1 mm map, or resampling a BOLD scan to
     1 mm, and searching 8.7 M voxels for the peak (~100-200 ms).
 
     A byte budget (a 1 mm map is 35 MB; a BOLD scan stays on its coarse grid, ~1.3 MB, each
     plane resampled exactly when drawn), least recent evicted; one preparation per key at a
-    time and at most ``slots`` at once (each decodes ~70 MB transiently). After a run's first
-    slice request a background thread prepares its other maps, one at a time, while they fit
-    in the budget without evicting anything."""
+    time and at most ``slots`` at once (each decodes ~70 MB transiently). When a run is analysed
+    (from its maps still in memory: no decoding, and the prepared map shares their memory) and
+    after a run's first slice request, a background thread prepares its maps, one at a time,
+    while they fit in the budget without evicting anything."""
 
     def __init__(self, budget_bytes: int = 320 * 2**20, slots: int = 2) -> None:
         self.budget = budget_bytes
@@ -598,16 +602,20 @@ class _PreparedMaps:
                 with self._lock:
                     self._keys.pop(key, None)
 
-    def schedule(self, store: Store, run_id: str, digest: str | None) -> None:
-        """Prepare the run's maps in the background (once per run and digest)."""
-        run_key = (str(store.path), run_id, digest)
+    def schedule(self, store: Store, run_id: str, images: dict | None = None) -> None:
+        """Prepare the run's maps in the background: once per run, or again from ``images``
+        (name -> Nifti1Image, a fresh analysis's maps: what was prepared before is dropped)."""
+        run_key = (str(store.path), run_id)
         with self._lock:
-            if run_key in self._scheduled:
+            if images is not None:
+                for key in [k for k in self._items if k[:2] == run_key]:
+                    self.used -= self._items.pop(key).nbytes
+            elif run_key in self._scheduled:
                 return
             self._scheduled[run_key] = None
             while len(self._scheduled) > 256:
                 self._scheduled.popitem(last=False)
-            self._jobs.put((store, run_id, digest))
+            self._jobs.put((store, run_id, images or {}))
             if self._worker is None or not self._worker.is_alive():
                 self._worker = threading.Thread(target=self._work, name="fri-prepare-maps",
                                                 daemon=True)
@@ -615,16 +623,19 @@ class _PreparedMaps:
 
     def _work(self) -> None:
         while True:
-            store, run_id, digest = self._jobs.get()
+            store, run_id, images = self._jobs.get()
             res = CACHE.peek(run_id)  # never analyse a run again just to prepare its maps
             if res is None:
                 continue
             for name in [*sorted(_get(res, "maps") or {}), "bold"]:
+                img = images.pop(name, None)  # freed as soon as it is prepared
                 try:
-                    if _prepared_map(store, run_id, digest, name, None, background=True) is None:
+                    if _prepared_map(store, run_id, name, None, background=True,
+                                     image=img) is None:
                         break  # the budget is full: later requests prepare what they need
                 except Exception:  # noqa: BLE001 — the request for this map reports the error
                     continue
+            images.clear()
 
     def clear(self) -> None:
         with self._lock:
@@ -646,20 +657,22 @@ PREPARED = _PreparedMaps()
 _FRAME_TIMES: dict[tuple, list[float]] = {}
 
 
-def _prepared_map(store: Store, run_id: str, digest: str | None, name: str, t_s,
-                  background: bool = False):
-    """A map as ``render.Prepared`` (``t_s`` only for bold: one per scan)."""
+def _prepared_map(store: Store, run_id: str, name: str, t_s, background: bool = False,
+                  image=None):
+    """A map as ``render.Prepared`` (``t_s`` only for bold: one per scan); ``image``: the map
+    itself when the caller has it."""
     t_s = t_s if name == "bold" else None
-    return PREPARED.get((str(store.path), run_id, digest, name, t_s),
-                        lambda: _get_map(store, run_id, name, t_s, keep=False),
+    return PREPARED.get((str(store.path), run_id, name, t_s),
+                        (lambda: image) if image is not None else
+                        (lambda: _get_map(store, run_id, name, t_s, keep=False)),
                         planes=name == "bold", background=background)
 
 
-def _render(store: Store, run_id: str, digest: str | None, name: str, view: str, cut, t_s,
-            threshold, convention, schedule: bool = False) -> bytes:
-    img = _prepared_map(store, run_id, digest, name, t_s)
+def _render(store: Store, run_id: str, name: str, view: str, cut, t_s, threshold, convention,
+            schedule: bool = False) -> bytes:
+    img = _prepared_map(store, run_id, name, t_s)
     if schedule:  # the run is analysed and this map exists: prepare the others meanwhile
-        PREPARED.schedule(store, run_id, digest)
+        PREPARED.schedule(store, run_id)
     from fri_app.brain_atlas import render
 
     with PNG_CACHE.slots:
@@ -733,9 +746,9 @@ def slice_png(store: Store, run_id: str, name: str, view: str = "ortho", cut=Non
 def _slice_png(store: Store, run_id: str, name: str, view: str, cut, t_s, threshold, convention,
                schedule: bool) -> bytes:
     key = _slice_key(store, run_id, name, view, cut, t_s, threshold, convention)
-    _, _, digest, name, view, cut, t_s, threshold, convention = key
-    return PNG_CACHE.get(key, lambda: _render(store, run_id, digest, name, view, cut, t_s,
-                                              threshold, convention, schedule))
+    _, _, _, name, view, cut, t_s, threshold, convention = key
+    return PNG_CACHE.get(key, lambda: _render(store, run_id, name, view, cut, t_s, threshold,
+                                              convention, schedule))
 
 
 def clusters(store: Store, run_id: str, contrast: str | None) -> dict:

@@ -112,34 +112,38 @@ def _wait_prepared(store, run_id, n, timeout=60):
     t0 = time.time()
     while time.time() - t0 < timeout:
         with results.PREPARED._lock:
-            keys = [k for k in results.PREPARED._items if k[1] == run_id]
+            keys = [k for k in results.PREPARED._items if k[:2] == (str(store.path), run_id)]
         if len(keys) >= n:
             return keys
         time.sleep(0.05)
     raise AssertionError(f"only {len(keys)} maps prepared")
 
 
-def test_service_slices_are_the_plain_renders_and_the_run_is_prepared(analysed):
+def test_a_run_is_prepared_when_analysed_and_on_its_first_slice_request(analysed):
     store, run_id = analysed
-    results.PREPARED.clear()
-    results.PNG_CACHE._items.clear()
-    results.PNG_CACHE.used = 0
     names = results.stored_analysis(store, run_id)["maps"]
     assert "bold" in names and any(n.startswith("t:") for n in names)
+    # the analysis (finish_run above) had its maps, and bold at its default scan, prepared
+    assert {k[2] for k in _wait_prepared(store, run_id, len(names))} == set(names)
+    # a server that forgot them prepares them all after the first slice request of the run
+    results.PREPARED.clear()
+    first = results.slice_png(store, run_id, names[-2], "axial", "20")
+    assert first == _plain(store, run_id, names[-2], "axial", "20")
+    assert {k[2] for k in _wait_prepared(store, run_id, len(names))} == set(names)
+
+
+def test_service_slices_are_the_plain_renders(analysed):
+    store, run_id = analysed
+    names = results.stored_analysis(store, run_id)["maps"]
     times = results.stored_analysis(store, run_id)["frame_times_s"]
-    first = results.slice_png(store, run_id, names[0])
-    assert first == _plain(store, run_id, names[0])
-    # the first request had the run's other maps (and bold at its default scan) prepared
-    keys = _wait_prepared(store, run_id, len(names))
-    assert {k[3] for k in keys} == set(names)
     for name in names:
-        for view, cut, conv in (("axial", "20", "radiological"), ("sagittal", None, "neurological"),
-                                ("ortho", "10,-20,30", "neurological")):
+        for view, cut, conv, thr in (("axial", "20", "radiological", 0.05), ("sagittal", None, "neurological", None),
+                                     ("ortho", "10,-20,30", "neurological", 0.05), ("ortho", None, "radiological", None)):
             t_s = times[3] + 0.2 if name == "bold" else None  # snapped to the scan time
-            png = results.slice_png(store, run_id, name, view, cut, t_s, 0.05, conv)
-            assert png == _plain(store, run_id, name, view, cut, t_s, 0.05, conv), (name, view)
-    # BOLD at a scan time is kept on the coarse grid (one entry per scan)
-    bold = [v for k, v in results.PREPARED._items.items() if k[1] == run_id and k[3] == "bold"]
+            png = results.slice_png(store, run_id, name, view, cut, t_s, thr, conv)
+            assert png == _plain(store, run_id, name, view, cut, t_s, thr, conv), (name, view)
+    # BOLD is kept on the coarse grid, one entry per scan (the default scan and times[3])
+    bold = [v for k, v in results.PREPARED._items.items() if k[1] == run_id and k[2] == "bold"]
     assert len(bold) == 2 and all(p.nbytes < 2 * 2**20 for p in bold)
 
 

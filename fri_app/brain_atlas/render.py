@@ -227,14 +227,13 @@ def prepare(img, planes: bool = False) -> Prepared:
     """
     if isinstance(img, Prepared):
         return img
-    fine = _map_on_template(img)
+    fine = np.ascontiguousarray(_map_on_template(img))  # argmax of a Fortran-ordered map copies it
     data, ext = _finite(fine)
     if planes:
         src = np.asanyarray(img.dataobj)
         src = src[..., 0] if src.ndim == 4 and src.shape[3] == 1 else src
         if _CoarsePlanes.usable(src, img.affine):  # _finite cleaned the volume: clean planes too
             return Prepared(_CoarsePlanes(src, img.affine, clean=data is not fine), ext)
-    data = np.ascontiguousarray(data)  # a Fortran-ordered map: argmax/argmin would copy it
     return Prepared(data, ext)
 
 
