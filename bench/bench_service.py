@@ -3,6 +3,7 @@ stream frame rate (with a slow client beside a fast one), server RSS.
 
     .venv/bin/python bench/bench_service.py --json            # everything (~3-5 min)
     .venv/bin/python bench/bench_service.py --skip-protocol   # only the server measures
+    .venv/bin/python bench/bench_service.py --slices-only     # only the slice PNGs (~1 min)
 
 Real parts throughout: the closed-loop trial, the imaging pipeline, a real `fri serve` process on
 loopback. Results go to docs/benchmarks/service.md by hand, with the command and the date.
@@ -125,21 +126,157 @@ def _live(url: str, run_id: str, slow_s: float, result: dict, key: str) -> None:
                    "closed": closed}
 
 
-def bench_server(workers: int, clients: int, requests_per_client: int) -> dict:
+def _uptime() -> str:
+    """The machine's load as ``uptime`` prints it (the machine is shared: figures need it)."""
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "load average: " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _slice_params(rng: random.Random) -> dict:
+    """One slice request over the maps of a precision-vs-power run (fixed seeds: reproducible)."""
+    maps = ["activation:precision", "activation:power", "t:precision - power", "z:precision - power"]
+    m = rng.choice(maps + ["bold"])
+    view = rng.choice(["ortho", "axial", "sagittal", "coronal"])
+    p = {"map": m, "view": view, "convention": rng.choice(["neurological", "radiological"])}
+    if view != "ortho":
+        p["cut"] = str(rng.choice([-20, 0, 20, 40, 50]))
+    if m == "bold":
+        p["t"] = rng.choice([0.0, 10.0, 20.0, 30.0, 40.0])
+    return p
+
+
+def _httpx_clients(url: str, pid: int, run_id: str, clients: int, requests_per_client: int) -> dict:
+    """``clients`` asyncio clients (one httpx.AsyncClient), each ``requests_per_client`` in turn."""
+    lat: list[float] = []
+    codes: dict[int, int] = {}
+
+    async def client(i: int, c: httpx.AsyncClient) -> None:
+        rng = random.Random(i)
+        for _ in range(requests_per_client):
+            p = _slice_params(rng)
+            t = time.perf_counter()
+            r = await c.get(f"/api/runs/{run_id}/slices.png", params=p)
+            lat.append(time.perf_counter() - t)
+            codes[r.status_code] = codes.get(r.status_code, 0) + 1
+
+    async def all_clients() -> float:
+        limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+        async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits) as c:
+            t0 = time.perf_counter()
+            await asyncio.gather(*(client(i, c) for i in range(clients)))
+            return time.perf_counter() - t0
+
+    cpu0 = _cpu_s(pid)
+    wall = asyncio.run(all_clients())
+    cpu = _cpu_s(pid) - cpu0
+    q = statistics.quantiles(lat, n=100)
+    return {"client": "httpx", "clients": clients, "requests": len(lat), "codes": dict(codes),
+            "p50_ms": round(1000 * q[49], 1), "p95_ms": round(1000 * q[94], 1),
+            "max_ms": round(1000 * max(lat), 1), "throughput_rps": round(len(lat) / wall, 1),
+            "server_cpu_ms_per_request": round(1000 * cpu / len(lat), 2),
+            "rss_mb": _rss_mb(pid), "uptime": _uptime()}
+
+
+def _curl_clients(url: str, pid: int, run_id: str, clients: int, requests_per_client: int) -> dict:
+    """The same requests from curl (a C client, ``clients`` transfers at a time): the Python
+    client's own overhead out of the way."""
+    import shutil
+    import urllib.parse
+
+    if not shutil.which("curl"):
+        return {"skipped": "no curl"}
+    cfg = Path(tempfile.mkdtemp()) / "urls.cfg"
+    lines = []
+    for i in range(clients):
+        rng = random.Random(i)
+        for _ in range(requests_per_client):
+            q = urllib.parse.urlencode(_slice_params(rng))
+            lines += [f'url = "{url}/api/runs/{run_id}/slices.png?{q}"', "output = /dev/null"]
+    cfg.write_text("\n".join(lines) + "\n")
+    cpu0 = _cpu_s(pid)
+    t0 = time.perf_counter()
+    r = subprocess.run(["curl", "-s", "--parallel", "--parallel-max", str(clients), "-K", str(cfg),
+                        "-w", "%{http_code} %{time_total}\n"], capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    cpu = _cpu_s(pid) - cpu0
+    rows = [line.split() for line in r.stdout.splitlines() if line.strip()]
+    times = [float(t) for _, t in rows]
+    q = statistics.quantiles(times, n=100)
+    return {"client": "curl --parallel", "clients": clients, "requests": len(times),
+            "codes": {c: sum(1 for cc, _ in rows if cc == c) for c in {cc for cc, _ in rows}},
+            "p50_ms": round(1000 * q[49], 1), "p95_ms": round(1000 * q[94], 1),
+            "max_ms": round(1000 * max(times), 1), "throughput_rps": round(len(times) / wall, 1),
+            "server_cpu_ms_per_request": round(1000 * cpu / len(times), 2),
+            "rss_mb": _rss_mb(pid), "uptime": _uptime()}
+
+
+def bench_slices(url: str, pid: int, run_ids: list[str], clients: int, requests_per_client: int) -> dict:
+    """Cold = the first pass over a run no slice was asked of (each distinct request rendered
+    once, the run's maps not yet prepared); warm = the same requests again. The first run is
+    measured cold from httpx, the second (same protocol, same maps) cold from curl."""
+    out = {"cold": _httpx_clients(url, pid, run_ids[0], clients, requests_per_client)}
+    if len(run_ids) > 1:
+        out["cold_curl"] = _curl_clients(url, pid, run_ids[1], clients, requests_per_client)
+    out["warm"] = _httpx_clients(url, pid, run_ids[0], clients, requests_per_client)
+    out["warm_curl"] = _curl_clients(url, pid, run_ids[0], clients, requests_per_client)
+    return out
+
+
+def _start_server(workers: int, env: dict | None = None):
     data = Path(tempfile.mkdtemp(prefix="fri-bench-serve-"))
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
     proc = subprocess.Popen([sys.executable, "-m", "fri_app.cli", "serve", "--port", str(port), "--data",
                              str(data), "--workers", str(workers)], cwd=REPO, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, **(env or {})})
+    for _ in range(300):
+        try:
+            if httpx.get(url + "/api/health", timeout=1).status_code == 200:
+                break
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    return proc, url
+
+
+def _stop_server(proc) -> None:
+    os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+
+
+def bench_slices_only(workers: int, clients: int, requests_per_client: int) -> dict:
+    """Only the slice measures, on two runs of precision-vs-power (2 x 2 trials, the shipped
+    3 mm scans and 8-subject analysis) from the tiny stand-in trial: the maps have the same grid
+    and size as the real trials' (what a slice costs does not depend on the values), the runs
+    take seconds instead of a minute."""
+    proc, url = _start_server(workers, {"FRI_TRIAL_FN": "tests.service_helpers:tiny_trial",
+                                        "PYTHONPATH": str(REPO)})
+    out: dict = {"trial_fn": "tests.service_helpers:tiny_trial"}
+    try:
+        out["rss_idle_mb"] = _rss_mb(proc.pid)
+        run_ids = []
+        for _ in range(2):
+            run_id = httpx.post(url + "/api/runs", json={"protocol": "precision-vs-power",
+                                                          "trials_per_condition": 2}).json()["id"]
+            out.setdefault("run_status", []).append(_wait(url, run_id)["status"])
+            run_ids.append(run_id)
+        out["rss_before_slices_mb"] = _rss_mb(proc.pid)
+        out["slices"] = bench_slices(url, proc.pid, run_ids, clients, requests_per_client)
+        out["rss_after_mb"] = _rss_mb(proc.pid)
+    finally:
+        _stop_server(proc)
+    return out
+
+
+def bench_server(workers: int, clients: int, requests_per_client: int) -> dict:
+    proc, url = _start_server(workers)
     out: dict = {}
     try:
-        for _ in range(300):
-            try:
-                if httpx.get(url + "/api/health", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
         out["rss_idle_mb"] = _rss_mb(proc.pid)
         # a run of 2 conditions x 2 trials, watched live by a fast and a slow client
         run_id = httpx.post(url + "/api/runs", json={"protocol": "precision-vs-power",
@@ -157,95 +294,14 @@ def bench_server(workers: int, clients: int, requests_per_client: int) -> dict:
         out["live"] = live
         out["run_status"] = st["status"]
         summary = httpx.get(f"{url}/api/runs/{run_id}/summary", timeout=60).json()
-        maps = ["activation:precision", "activation:power", "t:precision - power", "z:precision - power"]
-        bold_t = [0.0, 10.0, 20.0, 30.0, 40.0]
-        views = ["ortho", "axial", "sagittal", "coronal"]
-
-        def params(rng: random.Random) -> dict:
-            m = rng.choice(maps + ["bold"])
-            view = rng.choice(views)
-            p = {"map": m, "view": view, "convention": rng.choice(["neurological", "radiological"])}
-            if view != "ortho":
-                p["cut"] = str(rng.choice([-20, 0, 20, 40, 50]))
-            if m == "bold":
-                p["t"] = rng.choice(bold_t)
-            return p
-
-        lat: list[float] = []
-        codes: dict[int, int] = {}
-
-        async def client(i: int, c: httpx.AsyncClient) -> None:
-            rng = random.Random(i)
-            for _ in range(requests_per_client):
-                p = params(rng)
-                t = time.perf_counter()
-                r = await c.get(f"/api/runs/{run_id}/slices.png", params=p)
-                lat.append(time.perf_counter() - t)
-                codes[r.status_code] = codes.get(r.status_code, 0) + 1
-
-        async def all_clients() -> float:
-            limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
-            async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits) as c:
-                t0 = time.perf_counter()
-                await asyncio.gather(*(client(i, c) for i in range(clients)))
-                return time.perf_counter() - t0
-
-        def run_clients() -> dict:
-            lat.clear()
-            codes.clear()
-            cpu0 = _cpu_s(proc.pid)
-            wall = asyncio.run(all_clients())
-            cpu = _cpu_s(proc.pid) - cpu0
-            q = statistics.quantiles(lat, n=100)
-            return {"clients": clients, "requests": len(lat), "codes": dict(codes),
-                    "p50_ms": round(1000 * q[49], 1), "p95_ms": round(1000 * q[94], 1),
-                    "max_ms": round(1000 * max(lat), 1), "throughput_rps": round(len(lat) / wall, 1),
-                    "server_cpu_ms_per_request": round(1000 * cpu / len(lat), 2),
-                    "load_avg_1min": round(os.getloadavg()[0], 2)}
-
-        def curl_clients() -> dict:
-            """The same requests from curl (a C client, 20 transfers at a time): the Python
-            client's own overhead out of the way."""
-            import shutil
-            import urllib.parse
-
-            if not shutil.which("curl"):
-                return {"skipped": "no curl"}
-            cfg = Path(tempfile.mkdtemp()) / "urls.cfg"
-            lines = []
-            for i in range(clients):
-                rng = random.Random(i)
-                for _ in range(requests_per_client):
-                    q = urllib.parse.urlencode(params(rng))
-                    lines += [f'url = "{url}/api/runs/{run_id}/slices.png?{q}"', "output = /dev/null"]
-            cfg.write_text("\n".join(lines) + "\n")
-            cpu0 = _cpu_s(proc.pid)
-            t0 = time.perf_counter()
-            r = subprocess.run(["curl", "-s", "--parallel", "--parallel-max", str(clients), "-K", str(cfg),
-                                "-w", "%{http_code} %{time_total}\n"], capture_output=True, text=True)
-            wall = time.perf_counter() - t0
-            cpu = _cpu_s(proc.pid) - cpu0
-            rows = [line.split() for line in r.stdout.splitlines() if line.strip()]
-            times = [float(t) for _, t in rows]
-            q = statistics.quantiles(times, n=100)
-            return {"client": "curl --parallel", "clients": clients, "requests": len(times),
-                    "codes": {c: sum(1 for cc, _ in rows if cc == c) for c in {cc for cc, _ in rows}},
-                    "p50_ms": round(1000 * q[49], 1), "p95_ms": round(1000 * q[94], 1),
-                    "max_ms": round(1000 * max(times), 1), "throughput_rps": round(len(times) / wall, 1),
-                    "server_cpu_ms_per_request": round(1000 * cpu / len(times), 2),
-                    "load_avg_1min": round(os.getloadavg()[0], 2)}
-
-        out["slices_cold"] = run_clients()  # first requests render, later ones hit the cache
-        out["slices_warm"] = run_clients()  # the same requests again: what a dashboard sees
-        out["slices_warm_curl"] = curl_clients()
+        # a replay (the same maps under another run id) for the cold pass from curl
+        replay = httpx.post(f"{url}/api/runs/{run_id}/replay", timeout=60).json()["id"]
+        out["replay_status"] = _wait(url, replay)["status"]
+        out["slices"] = bench_slices(url, proc.pid, [run_id, replay], clients, requests_per_client)
         out["rss_after_mb"] = _rss_mb(proc.pid)
         out["findings"] = [(f["finding"], f["reproduced"]) for f in summary["findings"]]
     finally:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
+        _stop_server(proc)
     return out
 
 
@@ -257,10 +313,17 @@ def main() -> None:
     ap.add_argument("--requests", type=int, default=25, help="per client")
     ap.add_argument("--skip-protocol", action="store_true")
     ap.add_argument("--skip-server", action="store_true")
+    ap.add_argument("--slices-only", action="store_true",
+                    help="only the slice latencies, on runs of the tiny stand-in trial (~1 min)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     res = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "cpus": os.cpu_count(),
-           "load_avg_at_start": [round(x, 2) for x in os.getloadavg()]}
+           "command": " ".join(["bench/bench_service.py", *sys.argv[1:]]),
+           "load_avg_at_start": [round(x, 2) for x in os.getloadavg()], "uptime_at_start": _uptime()}
+    if args.slices_only:
+        res["server"] = bench_slices_only(args.workers, args.clients, args.requests)
+        print(json.dumps(res, indent=2))
+        return
     if not args.skip_protocol:
         res["protocol"] = bench_protocol(args.workers, args.trials_per_condition)
     if not args.skip_server:
