@@ -11,6 +11,7 @@ import contextlib
 import importlib
 import logging
 import secrets
+import threading
 from pathlib import Path
 
 from fastapi import FastAPI, Request
@@ -55,6 +56,10 @@ def create_app(data_dir: Path | str, workers: int = 2, dask: str | None = None, 
             log.warning("marked interrupted: %s", ", ".join(app.state.service.interrupted_at_start))
         if scene is not None and hasattr(scene, "startup"):
             scene.startup(app)
+        if warm_workers:  # the dashboard's first brain frame needs every area's profile (~1 s)
+            from fri_app.api import painter
+
+            threading.Thread(target=painter.warm, name="fri-warm-planes", daemon=True).start()
         try:
             yield
         finally:

@@ -90,6 +90,17 @@ def planes(xyz_mm: tuple[float, float, float], convention: str) -> dict:
             "hot_rgb": _b64(render.HOT[:, ::-1].astype(np.uint8)), "views": views}
 
 
+DEFAULT_XYZ = (-40.0, -40.0, 44.0)  # the dashboard's first cuts (near left AIP; static/js/mri.js)
+
+
+def warm() -> None:
+    """Compute every area's profile and the default cut's planes (a server does it at start)."""
+    try:
+        planes(DEFAULT_XYZ, "neurological")
+    except Exception:  # noqa: BLE001 — a request will compute it again and report what is wrong
+        pass
+
+
 def _parse_xyz(text: str) -> tuple[float, float, float]:
     try:
         xyz = tuple(float(v) for v in text.split(","))
