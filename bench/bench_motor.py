@@ -2,6 +2,8 @@
 vs power activations, wall time per trial. Writes docs/benchmarks/motor.md (+ PNG, JSON).
 
     .venv/bin/python bench/bench_motor.py [--quick] [--out DIR]
+    .venv/bin/python bench/bench_motor.py --power      # power grips over the catalogue (issue 5):
+        palm contact, fingers and links touching, lifted, success, corrections -> docs/benchmarks/motor_power.md
 
 FRI_BENCH_WORKERS (default 2) sets the number of worker processes.
 """
@@ -17,11 +19,113 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
+POWER_OBJECTS = ["box:50x50x100", "box:60x60x120", "box:70x70x130", "box:80x80x80", "box:100x40x80",
+                 "box:100x50x50", "cylinder:40x150", "cylinder:60x120", "cylinder:70x130", "cylinder:80x160:lying",
+                 "sphere:70", "sphere:90", "sphere:110", "sphere:130"]
+POWER_PLACEMENTS = [(600.0, 30.0, 30.0), (700.0, 55.0, 35.0)]
+
+
+def _power_one(kw: dict) -> dict:
+    """One power-grip trial; what the hand touches is read from the body's truth right after the
+    grip closed firmly (before the lift) — scoring only, the brain never sees it."""
+    import robot_sim.simulation as S
+    from fri_app.trial import TrialInputs, run_trial
+
+    seen: dict = {}
+    grip = S.Motor.grip
+
+    def spy(self, *a, **k):
+        out = grip(self, *a, **k)
+        body = self._Motor__get()
+        seen["links"] = S.Truth(body).link_contacts()
+        seen["palm_n"] = float(body.tactile()["palm"].sum())
+        return out
+    S.Motor.grip = spy
+    try:
+        r = run_trial(TrialInputs(task="power", **kw))
+    finally:
+        S.Motor.grip = grip
+    links = seen.get("links", {})
+    fingers = sorted({k.split("_")[0] for k in links if k != "palm"})
+    corr = r["outcome"]["corrections"]
+    return {"inputs": kw, "success": bool(r["outcome"]["success"]), "failure": r["outcome"]["failure"],
+            "lifted_mm": r["outcome"]["lifted_mm"], "approach": ((r["plan"] or {}).get("chosen") or {}).get("approach"),
+            "palm": "palm" in links, "palm_array_n": round(seen.get("palm_n", 0.0), 2), "fingers": len(fingers),
+            "links": sorted(k for k in links if k != "palm"), "corrections": len(corr),
+            "power_corrections": sum(1 for c in corr if c.get("power")),
+            "reasons": sorted({x for c in corr for x in c.get("reasons", [])})}
+
+
+def power_main(out_dir: Path, quick: bool) -> int:
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    objs = POWER_OBJECTS[::3] if quick else POWER_OBJECTS
+    jobs = [dict(object=o, distance_mm=d, slant_deg=s, view_deg=v, seed=i)
+            for o in objs for i, (d, s, v) in enumerate(POWER_PLACEMENTS)]
+    jobs += [dict(j, perturb=(15.0 if k % 2 == 0 else -15.0, 0.0)) for k, j in enumerate(jobs[::2])]
+    t0 = time.perf_counter()
+    with cf.ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
+        rows = list(pool.map(_power_one, jobs))
+    plain = [r for r in rows if r["inputs"].get("perturb") is None]
+    pert = [r for r in rows if r["inputs"].get("perturb") is not None]
+    cmd = "python bench/bench_motor.py --power" + (" --quick" if quick else "")
+    when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    lines = [f"# Power grips (issue 5): palm contact and wrapping
+
+Command: `{cmd}` — {when}
+",
+             "What the hand touches is read from the body's ground truth after the firm grip, before the lift "
+             "(`truth.link_contacts()`); `palm array` is what the palm's tactile array felt then (N).
+",
+             "## Unperturbed
+", "| object | d, slant, view | approach | palm | palm array N | fingers | links touching "
+             "| lifted mm | success | corrections (power) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in plain:
+        i = r["inputs"]
+        lines.append(f"| {i['object']} | {i['distance_mm']:g}, {i['slant_deg']:g}, {i['view_deg']:g} | {r['approach']} | "
+                     f"{'yes' if r['palm'] else 'no'} | {r['palm_array_n']} | {r['fingers']} | {', '.join(r['links'])} | "
+                     f"{r['lifted_mm']:.0f} | {'yes' if r['success'] else r['failure']} | {r['corrections']} ({r['power_corrections']}) |")
+    lines += ["", "## Perturbed (±15 mm along the grasp axis after vision)
+",
+              "| object | perturb mm | palm | fingers | success | power corrections | reasons |", "|---|---|---|---|---|---|---|"]
+    for r in pert:
+        i = r["inputs"]
+        lines.append(f"| {i['object']} | {i['perturb'][0]:+g} | {'yes' if r['palm'] else 'no'} | {r['fingers']} | "
+                     f"{'yes' if r['success'] else r['failure']} | {r['power_corrections']} | {'; '.join(r['reasons'])} |")
+
+    def share(rs, key):
+        return 100.0 * sum(1 for r in rs if r[key]) / max(1, len(rs))
+    wide = [r for r in plain if _width(r["inputs"]["object"]) >= 60]
+    lines += ["", "## Summary
+",
+              f"- unperturbed: {len(plain)} trials, success {share(plain, 'success'):.0f} %, palm contact "
+              f"{share(plain, 'palm'):.0f} % (objects ≥ 60 mm wide: {share(wide, 'palm'):.0f} % of {len(wide)}), "
+              f"all three fingers {100.0 * sum(1 for r in plain if r['fingers'] == 3) / max(1, len(plain)):.0f} %",
+              f"- perturbed: {len(pert)} trials, success {share(pert, 'success'):.0f} %, with ≥ 1 power correction "
+              f"{100.0 * sum(1 for r in pert if r['power_corrections']) / max(1, len(pert)):.0f} %",
+              f"- wall time {time.perf_counter() - t0:.0f} s (two worker processes)"]
+    text = "
+".join(lines) + "
+"
+    (out_dir / "motor_power.md").write_text(text)
+    print(text)
+    return 0
+
+
+def _width(spec: str) -> float:
+    body = spec.split(":")[1]
+    return min(float(x) for x in body.split("x")[:2]) if spec.startswith("box") else float(body.split("x")[0])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--power", action="store_true", help="power grips over the catalogue's shapes and widths")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks")
     args = ap.parse_args()
+    if args.power:
+        return power_main(args.out, args.quick)
     from fri_app.validation import motor
 
     work = args.out / "motor_raw"

@@ -39,6 +39,9 @@ _LAST_CPU_S = [0.0]
 DEFAULT_UNKNOWN_MM = 60.0
 FIXATION_BELOW_TABLE_MM = 25.0  # a fixation point this far under the table top is a vergence error  # the size AIP assumes of an object vision could not measure  # CPU time of the last trial in this process (for benchmarks)
 MAX_CORRECTIONS = 6
+MAX_PALM_READVANCES = 2  # a power grip's palm re-approaches with the fingers closed, at most
+# The proximal phalanx's skin, from the finger's root (mm): the body schema SI's map is read with.
+PROX_LINK_MM = (5.0, 70.0)
 # Simulated time a planning module needs per unit of work (s), and the least it takes.
 THINK_S_PER_WORK = 0.012
 THINK_MIN_S = 0.06
@@ -53,7 +56,7 @@ IMAGE_SIZE = (640, 480)
 # The hand AIP and PMv believe they have (its body schema; robot_sim's Barrett-like hand).
 HAND = HandModel(inter_finger_mm=52.0, max_aperture_mm=160.0, min_width_mm=15.0, finger_reach_mm=110.0,
                  fingertip_mm=22.0, palm_half_width_mm=50.0, safety_margin_mm=20.0, table_z_mm=0.0)
-REACH = ReachModel(pad_depth_mm=100.0, power_depth_mm=5.0, via_clearance_mm=60.0, safety_margin_mm=20.0, z_gain=0.7)
+REACH = ReachModel(pad_depth_mm=100.0, via_clearance_mm=60.0, safety_margin_mm=20.0, z_gain=0.7)
 
 
 @dataclass
@@ -792,6 +795,8 @@ class _Trial:
         self.phase = "grasp"
         closure = self.m1.execute(self.motor, program["steps"][-1:])[0]["fingers"]
         self._contact_from(closure)
+        power = self.plan["chosen"]["grip"] == "palm"
+        readvances = 0
         for _ in range(MAX_CORRECTIONS + 1):
             ext = {f: closure[f]["extension_mm"] for f in ("e1", "e2", "e3")}
             gc = self.circuit.gather("cb", self.t)
@@ -800,12 +805,21 @@ class _Trial:
             si_now = gc.driving.get("si", {})
             # Touch: SI's pads, or the finger's own stop on contact (the closing primitive's report
             # of a force on any of its links — fingers touching off the pad still feel it).
-            felt = {f: f in si_now.get("contacts", []) for f in ("f1", "f2", "f3")}
+            felt = {f: f in si_now.get("contacts", []) or f in si_now.get("touching", []) for f in ("f1", "f2", "f3")}
             contacts = {"palm": bool(si_now.get("palm_contact")),
                         **{e: felt[f] or bool(closure[e]["contact"]) for e, f in (("e1", "f1"), ("e2", "f2"), ("e3", "f3"))}}
-            expect = "enclosure" if self.plan["chosen"]["grip"] == "palm" else "equal_extensions"
+            expect = "enclosure" if power else "equal_extensions"
+            extra = {}
+            if power:
+                extra = {"palm_centroid_mm": si_now.get("palm_centroid_mm"),
+                         "palm_gap_mm": _palm_gap_mm(si_now, self.sensors.proprioception()),
+                         "round_object": _round_about_the_vertical(self.plan["estimate"])}
             cb_out, cb_rec = self.cb.work(extensions_mm=ext, inter_finger_mm=HAND.inter_finger_mm, expect=expect,
-                                          contacts=contacts, t_s=self.t)
+                                          contacts=contacts, t_s=self.t, **extra)
+            # What touch said at this check (SI): palm, fingers, links (the last check is the grasp).
+            self.outcome["touch"] = {"palm": contacts["palm"], "fingers": [e for e in ("e1", "e2", "e3") if contacts[e]],
+                                     "links": si_now.get("links"), "wrap_links": si_now.get("wrap_links"),
+                                     "palm_force_n": round(float(((si_now.get("pads") or {}).get("palm") or {}).get("force_n", 0.0)), 3)}
             c.deliver("cb", cb_out)
             rec.set("cb", cb_rec)
             if "correction" not in cb_out:
@@ -813,6 +827,10 @@ class _Trial:
             corr = cb_out["correction"]
             if len(self.outcome["corrections"]) >= MAX_CORRECTIONS:
                 break
+            if corr.get("keep_closed"):
+                readvances += 1
+                if readvances > MAX_PALM_READVANCES:
+                    break  # the palm cannot get nearer: the fingers' hold is what there is
             # The correction reaches PMv through AIP (cb → aip → pmv); a lesioned AIP drops it.
             ga = self.circuit.gather("aip", self.t)
             if "cb" not in ga.driving:
@@ -830,16 +848,24 @@ class _Trial:
             if applied.get("missed"):
                 entry["missed"] = True
                 entry["advance_mm"] = applied["advance_mm"]
+            if applied.get("power"):
+                entry.update(power=True, advance_mm=round(float(applied["advance_mm"]), 3),
+                             shift_x_mm=round(float(applied["shift_x_mm"]), 3), reasons=list(applied["reasons"]),
+                             palm_gap_mm=cb_out["comparison"].get("palm_gap_mm"),
+                             palm_centroid_mm=cb_out["comparison"].get("palm_centroid_mm"))
             self.outcome["corrections"].append(entry)
-            self.event("correction", alpha_deg=entry["alpha_deg"], z_mm=entry["z_mm"])
+            self.event("correction", alpha_deg=entry["alpha_deg"], z_mm=entry["z_mm"],
+                       **({"power": True, "reasons": entry["reasons"]} if applied.get("power") else {}))
             new_out, new_rec = self.pmv.correct(program=program, alpha_deg=applied["apply_alpha_deg"],
                                                 z_mm=applied["apply_z_mm"], advance_mm=applied.get("advance_mm", 0.0),
-                                                reach=REACH, t_s=self.t)
+                                                shift_x_mm=applied.get("shift_x_mm", 0.0),
+                                                keep_closed=bool(applied.get("keep_closed")), reach=REACH, t_s=self.t)
             program = new_out["program"]
             rec.set("pmv", new_rec)
             c.deliver("aip", {"candidates": []})
             self.phase = "reach"
-            self.m1.execute(self.motor, program["steps"][:-1], feel=self.feel)
+            where = lambda: self.sensors.proprioception()["hand"]["position_mm"]  # noqa: E731
+            self.m1.execute(self.motor, program["steps"][:-1], feel=self.feel, where=where)
             self.phase = "grasp"
             closure = self.m1.execute(self.motor, program["steps"][-1:])[0]["fingers"]
             self._contact_from(closure)
@@ -860,6 +886,37 @@ class _Trial:
             self.outcome.update(success=True, failure=None)
         else:
             self.outcome.update(success=False, failure="slipped", detail=f"object rose {lifted:.1f} mm of {lift_mm:.0f}")
+
+
+def _round_about_the_vertical(estimate: Mapping[str, Any]) -> bool:
+    """A sphere or a standing cylinder: whichever side the palm comes from, it touches along the
+    object's own centre line (the power forward model's "centred in the palm")."""
+    kind = estimate.get("kind")
+    size = estimate.get("size_mm") or [0.0, 0.0, 0.0]
+    if kind == "sphere":
+        return True
+    return kind == "cylinder" and float(size[2]) >= max(float(size[0]), float(size[1]))
+
+
+def _palm_gap_mm(si: Mapping[str, Any], proprioception: Mapping[str, Any]) -> float | None:
+    """How far the palm's cushion is short of the object, from touch and the body schema: where
+    along each proximal link its cells feel the object (SI's centre of pressure, row 0 at the
+    link's distal end) and the finger's flexion (proprioception) give that contact's depth ahead
+    of the palm face; the nearest one, less the cushion, is the gap. None when no proximal link
+    touches."""
+    pads = si.get("pads") or {}
+    flex = proprioception.get("finger_flexion_rad") or {}
+    depths = []
+    for f, e in (("f1", "e1"), ("f2", "e2"), ("f3", "e3")):
+        pad = pads.get(f"{f}_prox") or {}
+        if not pad.get("contact") or pad.get("centroid") is None or e not in flex:
+            continue
+        rows = 8
+        along = PROX_LINK_MM[1] - (pad["centroid"][0] + 0.5) / rows * (PROX_LINK_MM[1] - PROX_LINK_MM[0])
+        depths.append(along * math.cos(float(flex[e])))
+    if not depths:
+        return None
+    return float(min(depths) - REACH.cushion_mm)
 
 
 def _knowledge(loc: Mapping[str, Any] | None) -> dict[str, Any] | None:

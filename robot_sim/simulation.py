@@ -34,6 +34,8 @@ E_STOP_MM = 10.0             # no-contact stop (the book's 54 mm, scaled: see do
 OPEN_FLEX_RAD = -0.55        # finger flexion of the open hand (fingers splayed outwards)
 TACTILE_SHAPE = (8, 5)       # rows along the distal phalanx (row 0 at the tip), columns across
 PALM_SHAPE = (6, 6)
+PALM_CUSHION_MM = 20.0       # the palm cushion stands this far proud of the palm face (site "palm")
+PROXIMAL_SHAPE = (8, 3)      # rows along the proximal phalanx (row 0 at its distal end), columns around
 FINGER_KP = 12.0
 OBJECT_X_M = 0.70            # P's distance in front of the arm's base
 EYE_RADIUS_M = 0.60          # the cyclopean eye's horizontal distance from the base at the start             # N·m/rad, must match the MJCF class "finger"
@@ -191,6 +193,8 @@ class _Body:
         self.obj_dofadr = m.jnt_dofadr[m.joint("object_free").id]
         self.table_geom = m.geom("table").id
         self.palm_geom = m.geom("palm_geom").id
+        self.cushion_geom = m.geom("palm_cushion").id
+        self.prox_geom = {f: m.geom(f"{FINGER_PREFIX[f]}_prox_geom").id for f in FINGERS}
         self.pad_geom = {f: m.geom(f"{FINGER_PREFIX[f]}_pad").id for f in FINGERS}
         self.finger_geoms = {}
         for f in FINGERS:
@@ -200,11 +204,14 @@ class _Body:
         self.distal_geoms = {f: {g for g in self.finger_geoms[f]
                                  if int(m.geom_bodyid[g]) == m.body(f"{FINGER_PREFIX[f]}_dist").id}
                              for f in FINGERS}
-        self.hand_geoms = set().union(*self.finger_geoms.values()) | {self.palm_geom}
+        self.hand_geoms = set().union(*self.finger_geoms.values()) | {self.palm_geom, self.cushion_geom}
         self.sensor_force = m.sensor("wrist_force").id
         self.sensor_torque = m.sensor("wrist_torque").id
         self.q_cmd = np.zeros(7)
         self.finger_cmd = {f: 0.0 for f in FINGERS}
+        self.wrap_act = {f: m.actuator(f"a_{FINGER_PREFIX[f]}_wrap").id for f in FINGERS}
+        self.couple_eq = {f: m.equality(f"{FINGER_PREFIX[f]}_couple").id for f in FINGERS}
+        self.wrap_cmd = {f: 0.0 for f in FINGERS}     # distal torque while broken away (N·m)
         self.spread_cmd = 0.0
         self.pan_cmd = {"left": 0.0, "right": 0.0}
         self.observers: list[list] = []       # [fn, every_s, next_t]
@@ -325,6 +332,7 @@ class _Body:
         ctrl[self.arm_act] = self.q_cmd
         for f in FINGERS:
             ctrl[self.finger_act[f]] = self.finger_cmd[f]
+            ctrl[self.wrap_act[f]] = self.wrap_cmd[f]
         ctrl[self.spread_act] = self.spread_cmd
         for side in ("left", "right"):
             ctrl[self.pan_act[side]] = self.pan_cmd[side]
@@ -421,13 +429,57 @@ class _Body:
                     out[f] += fn
         return out
 
+    def link_forces_n(self, finger: str) -> tuple[float, float]:
+        """(proximal, distal) normal force on one finger's links from things not of the hand."""
+        prox, dist = 0.0, 0.0
+        own = self.finger_geoms[finger]
+        for g1, g2, _, fn in self.contacts():
+            if (g1 in own) == (g2 in own) or (g1 in self.hand_geoms and g2 in self.hand_geoms):
+                continue
+            g = g1 if g1 in own else g2
+            if g == self.prox_geom[finger]:
+                prox += fn
+            else:
+                dist += fn
+        return prox, dist
+
+    def set_coupled(self, finger: str, coupled: bool) -> None:
+        """Engage (True) or release (False, the breakaway) a finger's distal coupling."""
+        self.data.eq_active[self.couple_eq[finger]] = 1 if coupled else 0
+        if coupled:
+            self.wrap_cmd[finger] = 0.0
+
     def tactile(self) -> dict[str, np.ndarray]:
         """Normal force (N) per cell: fingertip pads 8x5 (rows along the distal phalanx, row 0 at
-        the tip; columns across it), palm 6x6 (rows along hand y, columns along hand x)."""
+        the tip; columns across it), palm 6x6 over the palm cushion's face (rows along hand y,
+        columns along hand x), proximal phalanges 8x3 (`f1_prox`...: rows along the link, row 0
+        at its distal end; columns around it)."""
         out = {FINGER_PREFIX[f]: np.zeros(TACTILE_SHAPE) for f in FINGERS}
         out["palm"] = np.zeros(PALM_SHAPE)
+        for f in FINGERS:
+            out[f"{FINGER_PREFIX[f]}_prox"] = np.zeros(PROXIMAL_SHAPE)
         d, m = self.data, self.model
+        cushion = self.cushion_geom
+        c_half = m.geom_size[cushion]
         for g1, g2, pos, fn in self.contacts():
+            if (g1 in self.hand_geoms) and (g2 in self.hand_geoms):
+                continue     # the hand's own parts
+            for f in FINGERS:
+                prox = self.prox_geom[f]
+                if prox not in (g1, g2):
+                    continue
+                # the skin around the proximal link: rows from its distal end (+z of the capsule's
+                # frame) to its root, columns around it (by the angle about the axis)
+                local = d.geom_xmat[prox].reshape(3, 3).T @ (pos - d.geom_xpos[prox])
+                radius, half_len = m.geom_size[prox][0], m.geom_size[prox][1]
+                around = (math.atan2(local[1], local[0]) + math.pi) / (2.0 * math.pi)
+                _press(out[f"{FINGER_PREFIX[f]}_prox"], (half_len - local[2]) * 1000.0,
+                       around * PROXIMAL_SHAPE[1] * 2.0 * radius * 1000.0,
+                       2000.0 * half_len, PROXIMAL_SHAPE[1] * 2000.0 * radius, fn)
+            if cushion in (g1, g2):
+                local = d.geom_xmat[cushion].reshape(3, 3).T @ (pos - d.geom_xpos[cushion])
+                _press(out["palm"], (local[1] + c_half[1]) * 1000.0, (local[0] + c_half[0]) * 1000.0,
+                       2000.0 * c_half[1], 2000.0 * c_half[0], fn)
             for f in FINGERS:
                 dist = self.distal_geoms[f]
                 if (g1 in dist) == (g2 in dist):
@@ -449,8 +501,9 @@ class _Body:
                 half = m.geom_size[self.palm_geom]
                 if local[2] < half[2] - 0.006:
                     continue     # not on the palm's face
-                _press(out["palm"], (local[1] + half[1]) * 1000.0, (local[0] + half[0]) * 1000.0,
-                       2000.0 * half[1], 2000.0 * half[0], fn)
+                # the palm face around the cushion: the array's nearest cells feel it
+                _press(out["palm"], (local[1] + c_half[1]) * 1000.0, (local[0] + c_half[0]) * 1000.0,
+                       2000.0 * c_half[1], 2000.0 * c_half[0], fn)
         return out
 
     # ---- rendering -------------------------------------------------------------------------
@@ -654,6 +707,21 @@ class Motor:
         """Open all three fingers to proximal flexion `flex_rad` (negative = splayed outwards;
         0 = straight), or, given `aperture_mm`, so that every extension e_i = aperture_mm / 2."""
         b = self.__get()
+        broken = [f for f in FINGERS if not b.data.eq_active[b.couple_eq[f]]]
+        if broken:
+            # The breakaway re-engages gently: the distal links are turned back (a small opening
+            # torque) until they are at their coupled angle again, then the coupling takes over.
+            for f in broken:
+                b.wrap_cmd[f] = -0.3
+
+            def recoupled(t):
+                for f in list(broken):
+                    q1 = float(b.data.qpos[b.finger_qadr[f]])
+                    if float(b.data.qpos[b.distal_qadr[f]]) <= b.coupling * q1 + 0.03 or t > 0.4:
+                        b.set_coupled(f, True)
+                        broken.remove(f)
+                return not broken
+            b.run(0.5, recoupled, 0.5)
         for f in FINGERS:
             if aperture_mm is not None:
                 q = b.flex_for_extension(f, float(aperture_mm) / 2.0, b.spread_cmd)
@@ -692,42 +760,70 @@ class Motor:
         return {"flex_rad": float(q), "extension_mm": e, "depth_mm": depth, "tip_depth_mm": end}
 
     def close_fingers(self, force_threshold_n: float = 0.3, fingers=FINGERS,
-                      speed_rad_s: float = 2.0, timeout_s: float = 2.0) -> dict:
+                      speed_rad_s: float = 2.0, timeout_s: float = 2.0, wrap: bool = False,
+                      wrap_torque_nm: float = 0.4) -> dict:
         """Close each listed finger until its first contact (normal force ≥ threshold on any of
         its links) or, touching nothing, until its extension reaches E_STOP_MM. A stopped
-        finger holds where it stopped. Returns per finger {contact, extension_mm, force_n}."""
+        finger holds where it stopped. Returns per finger {contact, extension_mm, force_n}.
+
+        With `wrap` (a power grip): a finger stopped by its *proximal* link breaks away — its
+        distal link goes on closing with `wrap_torque_nm` until it too touches (or reaches its
+        limit), wrapping the object; it stays so until the hand opens. The report then also has
+        per finger `links` ("prox", "dist": touching) and `wrapped`."""
         b = self.__get()
         fingers = tuple(fingers)
         for f in fingers:
             if f not in FINGERS:
                 raise BodyError(f"unknown finger {f!r}: use e1 (thumb), e2, e3")
-        state = {f: {"contact": False, "stopped": False} for f in fingers}
+        if not (0.0 <= float(wrap_torque_nm) <= 0.5) or not math.isfinite(float(wrap_torque_nm)):
+            raise BodyError("wrap_torque_nm must be 0-0.5 N·m")
+        state = {f: {"contact": False, "stopped": False, "wrapping": False, "wrapped": False} for f in fingers}
         dt = CONTROL_DT_S
         # the no-contact stop: the flexion at which e_i = E_STOP_MM (targets never go beyond)
         q_stop = {f: min(b.flex_for_extension(f, E_STOP_MM, b.spread_cmd), b.finger_range[f][1])
                   for f in fingers}
 
+        dist_hi = {f: float(b.model.jnt_range[b.model.joint(f"{FINGER_PREFIX[f]}_j2").id][1]) - 0.05 for f in fingers}
+
         def update(t):
             forces = b.finger_forces_n()
             for f in fingers:
                 s = state[f]
+                if s["wrapping"]:
+                    _, dist_n = b.link_forces_n(f)
+                    if dist_n >= force_threshold_n or b.data.qpos[b.distal_qadr[f]] >= dist_hi[f] \
+                            or t - s["since"] > 0.6:
+                        s.update(wrapping=False, wrapped=dist_n >= force_threshold_n)
+                    continue
                 if s["stopped"]:
                     continue
                 q = float(b.data.qpos[b.finger_qadr[f]])
                 if forces[f] >= force_threshold_n:
                     s.update(contact=True, stopped=True)
                     b.finger_cmd[f] = q + 0.02
+                    if wrap:
+                        prox_n, dist_n = b.link_forces_n(f)
+                        if prox_n >= force_threshold_n and dist_n < force_threshold_n:
+                            b.set_coupled(f, False)       # the breakaway
+                            b.wrap_cmd[f] = float(wrap_torque_nm)
+                            s.update(wrapping=True, since=t)
                 elif q >= q_stop[f] - 0.004:
                     s.update(stopped=True)
                     b.finger_cmd[f] = q_stop[f]
                 else:
                     b.finger_cmd[f] = min(max(b.finger_cmd[f], q - 0.1) + speed_rad_s * dt, q_stop[f])
-            return all(s["stopped"] for s in state.values())
+            return all(s["stopped"] and not s["wrapping"] for s in state.values())
         b.run(timeout_s, update, timeout_s)
         b.run(0.04, None)
         forces = b.finger_forces_n()
-        return {f: {"contact": state[f]["contact"], "extension_mm": b.finger_extension_mm(f),
-                    "force_n": forces[f]} for f in fingers}
+        out = {f: {"contact": state[f]["contact"], "extension_mm": b.finger_extension_mm(f),
+                   "force_n": forces[f]} for f in fingers}
+        if wrap:
+            for f in fingers:
+                prox_n, dist_n = b.link_forces_n(f)
+                out[f].update(links={"prox": prox_n >= 0.05, "dist": dist_n >= 0.05},
+                              wrapped=bool(state[f]["wrapped"]))
+        return out
 
     def grip(self, torque_nm: float = 1.2, fingers=FINGERS, settle_s: float = 0.15) -> dict:
         """Close firmly: drive each listed finger with about `torque_nm` beyond where it is now
@@ -735,7 +831,13 @@ class Motor:
         b = self.__get()
         for f in fingers:
             q = float(b.data.qpos[b.finger_qadr[f]])
-            b.finger_cmd[f] = float(np.clip(q + float(torque_nm) / FINGER_KP, *b.finger_range[f]))
+            if b.data.eq_active[b.couple_eq[f]]:
+                b.finger_cmd[f] = float(np.clip(q + float(torque_nm) / FINGER_KP, *b.finger_range[f]))
+            else:
+                # a wrapped finger: its distal link presses (it holds the object in the palm), the
+                # proximal one half as hard (pressing it would squeeze the object out of the palm)
+                b.finger_cmd[f] = float(np.clip(q + 0.5 * float(torque_nm) / FINGER_KP, *b.finger_range[f]))
+                b.wrap_cmd[f] = float(np.clip(0.5 * float(torque_nm), 0.0, 0.5))
         b.run(settle_s, None)
         forces = b.finger_forces_n()
         return {f: {"extension_mm": b.finger_extension_mm(f), "force_n": forces[f]} for f in fingers}
@@ -829,7 +931,8 @@ def _pose_report(b: _Body, pos: np.ndarray, rot: np.ndarray, site: str = "palm",
     p, r = b.site_pose(site)
     ep = float(np.linalg.norm(pos - p) * 1000.0)
     er = math.degrees(float(np.linalg.norm(rotation_error(rot, r))))
-    out = {"reached": ep < 5.0 and er < 2.0, "position_error_mm": ep, "rotation_error_deg": er}
+    out = {"reached": ep < 5.0 and er < 2.0, "position_error_mm": ep, "rotation_error_deg": er,
+           "position_mm": (p * 1000.0).tolist()}
     if ik_error_mm is not None:
         out["ik_error_mm"] = ik_error_mm
     return out
@@ -903,12 +1006,33 @@ class Truth:
             other = g2 if g1 == b.obj_geom else g1
             if other == b.table_geom:
                 out["table"] = True
-            elif other == b.palm_geom:
+            elif other in (b.palm_geom, b.cushion_geom):
                 out["palm"] = True
             for f in FINGERS:
                 if other in b.finger_geoms[f]:
                     out[f] = True
         return out
+
+    def link_contacts(self) -> dict[str, float]:
+        """Normal force (N) on the object from each part of the hand touching it now: `palm`
+        (face or cushion) and, per finger, `<finger>_prox` / `<finger>_dist` (the distal link
+        with its pad), e.g. {"palm": 2.1, "e1_prox": 0.8, "e2_dist": 1.5}."""
+        b = self.__get()
+        m = b.model
+        out: dict[str, float] = {}
+        for g1, g2, _, fn in b.contacts():
+            if b.obj_geom not in (g1, g2) or fn <= 0:
+                continue
+            other = g2 if g1 == b.obj_geom else g1
+            key = None
+            if other in (b.palm_geom, b.cushion_geom):
+                key = "palm"
+            for f in FINGERS:
+                if other in b.finger_geoms[f]:
+                    key = f"{f}_prox" if other == b.prox_geom[f] else f"{f}_dist"
+            if key is not None:
+                out[key] = out.get(key, 0.0) + fn
+        return {k: round(v, 4) for k, v in sorted(out.items())}
 
 
 class Experimenter:

@@ -15,6 +15,7 @@ from robot_sim import (E_STOP_MM, BodyError, Placement, Simulation, SpecError, U
                        WorkspaceError, catalogue, parse_object_spec)
 from robot_sim.scene import describe
 from robot_sim.scripted import plan_grasp, scripted_grasp
+from robot_sim.simulation import PALM_CUSHION_MM, PROXIMAL_SHAPE
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -327,7 +328,8 @@ def test_approach_stops_on_palm_contact():
     assert np.linalg.norm(centre - start) < 10.0                              # touched, not shoved
     approach = plan["rotation"][:, 2]
     palm = np.array(sim.sensors.proprioception()["hand"]["position_mm"])
-    assert (centre - palm) @ approach == pytest.approx(20.0, abs=6.0)         # palm at the near face
+    # the palm's cushion (20 mm proud of the palm face) at the near face, 20 mm from the centre
+    assert (centre - palm) @ approach == pytest.approx(20.0 + PALM_CUSHION_MM, abs=8.0)
 
 
 def _render_in_child(queue):
@@ -462,3 +464,45 @@ def test_switching_between_antialiased_and_hard_renderers_keeps_images_right():
     Simulation("sphere:80", Placement(600, 30, 30), antialias=False).sensors.stereo_images()
     again = smooth.sensors.stereo_images()[0]
     assert np.array_equal(first, again)
+
+
+def test_power_grip_on_a_wide_box_presses_the_palm_and_wraps():
+    """A 60 mm box is wider than the gap between the finger roots (46 mm between the links): the palm's
+    cushion still reaches it, the proximal links feel it in their arrays, and with `wrap` the
+    fingers break away and their distal links close behind it, pulling it into the palm."""
+    sim = Simulation("box:60x60x130", Placement(600, 0, 30), seed=0)
+    plan = plan_grasp(sim)
+    m = sim.motor
+    m.open_hand(-0.8)
+    m.move_hand_to(plan["pre_mm"] + np.array([0, 0, 150.0]), plan["rotation"])
+    m.approach(plan["pre_mm"], plan["rotation"], speed_mm_s=300)
+    through = plan["grasp_mm"] + plan["rotation"][:, 2] * 120.0
+    res = m.approach(through, plan["rotation"], speed_mm_s=60.0, stop_on_palm_contact=True)
+    assert res["palm_contact"] is True
+    m.approach(np.asarray(res["position_mm"]) + plan["rotation"][:, 2] * 4.0, plan["rotation"], 60.0)  # press on
+    closed = m.close_fingers(force_threshold_n=0.5, wrap=True)
+    tactile = sim.sensors.tactile()
+    assert tactile["f1_prox"].shape == PROXIMAL_SHAPE and tactile["palm"].shape == (6, 6)
+    links = sim.truth.link_contacts()
+    assert links.get("palm", 0) > 0 and tactile["palm"].sum() > 0.3, links      # still pressing the palm
+    assert any(closed[f]["wrapped"] for f in ("e1", "e2", "e3")), closed
+    assert all(closed[f]["contact"] for f in ("e1", "e2", "e3")), closed
+    m.grip()
+    m.lift(80)
+    m.hold(0.5)
+    assert sim.truth.grasp_held(50) and sim.truth.object_contacts()["palm"]
+    m.open_hand()                                     # the breakaway re-engages
+    ext = sim.sensors.finger_extensions_mm()
+    assert all(e > 60 for e in ext.values()), ext
+    sim.close()
+
+
+def test_proximal_arrays_feel_only_proximal_contacts():
+    sim = _hand_at_grasp()
+    sim.motor.close_fingers(fingers=("e1",))
+    tactile = sim.sensors.tactile()
+    assert tactile["f1"].sum() > 0
+    links = sim.truth.link_contacts()
+    assert (tactile["f1_prox"].sum() > 0) == ("e1_prox" in links)
+    assert tactile["f2_prox"].sum() == 0 and tactile["f3_prox"].sum() == 0
+    sim.close()

@@ -78,3 +78,26 @@ def test_out_of_reach_object_is_refused_by_the_inhibition_rule():
     assert "inhibited by lip" in r["outcome"]["detail"] and "mm from the shoulder" in r["outcome"]["detail"]
     assert r["recruitment"]["aip"]["inhibited_by"] == ["lip"]
     assert r["plan"] is None and r["activations"]["M1_L"]["peak"] == 0.0  # nothing moved toward it
+
+
+@pytest.mark.slow
+def test_power_grip_on_a_wide_box_presses_the_palm_and_lifts():
+    """A 60 mm box is wider than the gap between the finger roots' links (46 mm): the palm's
+    cushion reaches it, the fingers wrap, SI feels the palm (its array) and the grasp lifts."""
+    r = run_trial(TrialInputs(task="power", object="box:60x60x120", distance_mm=600, slant_deg=30, view_deg=30, seed=1))
+    assert r["plan"]["grip"] == "power"
+    touch = r["outcome"]["touch"]
+    assert touch["palm"] and touch["palm_force_n"] > 0.3, touch
+    assert len(touch["fingers"]) == 3, touch
+    _assert_grasped(r)
+
+
+@pytest.mark.slow
+def test_perturbed_power_grip_is_corrected_and_succeeds():
+    r = run_trial(TrialInputs(task="power", object="cylinder:60x150", distance_mm=600, slant_deg=30, view_deg=30,
+                              seed=2, perturb=(-15.0, 0.0)))
+    power = [c for c in r["outcome"]["corrections"] if c.get("power")]
+    assert power, r["outcome"]
+    assert all(abs(c["z_mm"]) > 5 or c["advance_mm"] > 5 for c in power)  # only over-threshold errors
+    assert r["outcome"]["touch"]["palm"], r["outcome"]["touch"]
+    _assert_grasped(r)

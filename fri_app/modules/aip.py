@@ -198,10 +198,14 @@ def generate_candidates(scene: Scene, goal: Mapping[str, Any], dom: str, hand: H
 
     if not goal.get("shape_detail", False):
         # Power (§6.2.3): straight at the centre of mass, least rotation, palm contact; from the
-        # side when the palm clears the table, else from above onto the top.
+        # side when the palm clears the table (at the centre of mass, or as little above it as the
+        # palm's half-width needs), else from above onto the top. From the side the fingers wrap
+        # horizontally; from above they would sweep the table before they wrap a low object.
         opp = _best_sign(_unit(np.cross(up, r)), scene.hand_opposition_dir)
-        if side_z is not None and side_z <= float(centre[2]):
-            return [Candidate("palm", "side", r, opp, centre.copy(), max(w, d))]
+        if side_z is not None:
+            point = centre.copy()
+            point[2] = side_z
+            return [Candidate("palm", "side", r, opp, point, max(w, d))]
         return [Candidate("palm", "above", down, opp, centre.copy(), max(w, d))]
 
     ax, ay, az = object_axes(scene.yaw_deg)

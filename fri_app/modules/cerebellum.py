@@ -28,6 +28,12 @@ from fri_app.modules.base import ActivationRecord, Module
 ALPHA_THRESHOLD_DEG = 2.0  # (6.12) §6.2.4.2
 Z_THRESHOLD_MM = 5.0  # (6.13) §6.2.4.2
 EFFERENCE_SHARE = 0.3
+# The power grip's forward model (an extension of §6.2.4.2 to §6.2.3's palm grasp): palm contact,
+# every finger touching, the object centred in the palm. Thresholds as for (6.13).
+PALM_OFFSET_THRESHOLD_MM = 5.0  # the palm's centre of pressure this far off the palm's centre
+PALM_GAP_THRESHOLD_MM = 5.0  # the palm short of the object by more than this
+PALM_SEARCH_MM = 10.0  # how far the palm re-approaches when it cannot tell the gap
+PALM_GAP_MAX_MM = 25.0
 SEARCH_ADVANCE_MM = 30.0  # how far further the hand goes when no finger found the object  # forward-model load per unit of motor drive during the reach
 
 
@@ -80,15 +86,10 @@ class Cerebellum(Module):
 
     def work(self, *, extensions_mm: Mapping[str, float], inter_finger_mm: float,
              expect: str = "equal_extensions", contacts: Mapping[str, bool] | None = None,
+             palm_centroid_mm: Any = None, palm_gap_mm: float | None = None, round_object: bool = False,
              t_s: float | None = None) -> tuple[dict[str, Any], ActivationRecord]:
         if expect == "enclosure":
-            # A power grip's forward model: palm and every finger touching (§6.2.3). Fingers that
-            # wrap touch with their proximal links, so extensions say nothing: no (6.12)/(6.13).
-            expected = ("palm", "e1", "e2", "e3")
-            missing = [k for k in expected if not (contacts or {}).get(k)]
-            level = len(missing) / len(expected)
-            return {"comparison": {"expect": expect, "missing": missing, "needed": False}}, self.record(
-                level, t_s=t_s, expect=expect, missing=len(missing), needed=False)
+            return self._enclosure(contacts or {}, palm_centroid_mm if round_object else None, palm_gap_mm, t_s)
         corr = correction(extensions_mm, inter_finger_mm)
         if contacts is not None and not any(contacts.get(f) for f in ("e1", "e2", "e3")):
             # The forward model expected touch and none came: every finger closed on air, so
@@ -104,6 +105,59 @@ class Cerebellum(Module):
             outputs["correction"] = corr
         return outputs, self.record(level, t_s=t_s, alpha_deg=round(corr["alpha_deg"], 4),
                                     z_mm=round(corr["z_mm"], 4), needed=corr["needed"])
+
+    def _enclosure(self, contacts: Mapping[str, bool], palm_centroid_mm: Any, palm_gap_mm: float | None,
+                   t_s: float | None) -> tuple[dict[str, Any], ActivationRecord]:
+        """A power grip's forward model (§6.2.3): palm contact, every finger touching, the object
+        centred in the palm. Violations give corrections analogous to (6.12)/(6.13):
+
+        * palm short of the object (no palm contact): re-approach along the approach line by the
+          missing palm distance (``palm_gap_mm``, measured from where the proximal links feel the
+          object; ``PALM_SEARCH_MM`` when no link tells), if over ``PALM_GAP_THRESHOLD_MM``;
+        * palm contact off centre: shift the hand along the opposition axis by the centre of
+          pressure's offset (hand y, mm), if over ``PALM_OFFSET_THRESHOLD_MM`` — for a round object only
+          (``round_object``: it touches the palm along its own centre line; a box at a slant
+          touches with an edge that need not be its centre, so its offset predicts nothing);
+        * no finger touching at all: the object is further along (the ``missed`` search).
+        """
+        expected = ("palm", "e1", "e2", "e3")
+        missing = [k for k in expected if not contacts.get(k)]
+        fingers_touching = [f for f in ("e1", "e2", "e3") if contacts.get(f)]
+        shift = [0.0, 0.0]
+        advance = 0.0
+        reasons = []
+        gap_err = offset_err = 0.0
+        if not fingers_touching:
+            advance, reasons = SEARCH_ADVANCE_MM, ["no finger touched"]
+            gap_err = SEARCH_ADVANCE_MM / PALM_GAP_THRESHOLD_MM
+        elif not contacts.get("palm"):
+            gap = PALM_SEARCH_MM if palm_gap_mm is None or not math.isfinite(float(palm_gap_mm)) else float(palm_gap_mm)
+            gap = min(max(gap, 0.0), PALM_GAP_MAX_MM)
+            gap_err = gap / PALM_GAP_THRESHOLD_MM
+            if gap > PALM_GAP_THRESHOLD_MM:
+                advance, reasons = gap, ["palm short of the object"]
+        elif palm_centroid_mm is not None:
+            # Along the opposition axis (hand y) only: across it (hand x) lies the object's own
+            # length (a standing cylinder's axis in a side grasp) or the table below the palm.
+            y = float(palm_centroid_mm[1])
+            offset_err = abs(y) / PALM_OFFSET_THRESHOLD_MM
+            if abs(y) > PALM_OFFSET_THRESHOLD_MM:
+                shift, reasons = [0.0, y], ["object off the palm's centre"]
+        needed = bool(reasons)
+        comparison = {"expect": "enclosure", "missing": missing, "needed": needed, "advance_mm": advance,
+                      "shift_mm": shift, "reasons": reasons, "palm_gap_mm": palm_gap_mm,
+                      "palm_centroid_mm": palm_centroid_mm}
+        # prediction error in threshold units, the missing contacts counted as a share
+        err = gap_err + offset_err + len(missing) / len(expected)
+        level = 1.0 - math.exp(-err / 2.0)
+        out: dict[str, Any] = {"comparison": comparison}
+        if needed:
+            out["correction"] = {"power": True, "alpha_deg": 0.0, "z_mm": float(shift[1]), "apply_alpha_deg": 0.0,
+                                 "apply_z_mm": float(shift[1]), "shift_x_mm": float(shift[0]), "advance_mm": advance,
+                                 "keep_closed": advance > 0 and bool(fingers_touching), "missed": not fingers_touching,
+                                 "reasons": reasons, "needed": True}
+        return out, self.record(level, t_s=t_s, expect="enclosure", missing=len(missing), needed=needed,
+                                advance_mm=round(advance, 3), shift_mm=[round(v, 3) for v in shift])
 
     def predict(self, *, motor_drive: float, t_s: float | None = None) -> ActivationRecord:
         """During movement: the forward model runs on PMv's efference copy."""

@@ -44,26 +44,32 @@ class M1(Module):
         super().__init__(hemisphere)
         self._last: tuple[float, list[float], list[float]] | None = None
 
-    def execute(self, motor: Any, steps: Sequence[Mapping[str, Any]], feel: Any = None) -> list[dict[str, Any]]:
+    def execute(self, motor: Any, steps: Sequence[Mapping[str, Any]], feel: Any = None,
+                where: Any = None) -> list[dict[str, Any]]:
         """Run program steps through the primitives; returns one report per step.
 
         ``feel`` (optional, ``() -> bool``): whether SI reports touch now. With it, the last
         ``GUARD_MM`` of a straight approach go in short steps and stop at the first touch — the
-        object is nearer than estimated (M1's online use of touch, §4.3.4)."""
+        object is nearer than estimated (M1's online use of touch, §4.3.4). ``where`` (``() -> mm``):
+        the hand's position from proprioception, for moves relative to where the hand is."""
         reports = []
         for step in steps:
             op = step["op"]
             if op == "open":
-                reports.append({"op": op, **motor.open_hand(OPEN_FLEX_RAD)})
+                reports.append({"op": op, **motor.open_hand(float(step.get("flex_rad", OPEN_FLEX_RAD)))})
             elif op == "spread":
                 reports.append({"op": op, **motor.set_spread(float(step["theta_rad"]))})
             elif op == "move":
                 reports.append({"op": op, **motor.move_hand_to(list(step["palm_mm"]), np.asarray(step["rotation"]),
                                                                speed_mm_s=float(step["speed_mm_s"]))})
+            elif op == "readvance":
+                # the palm re-approaches with the fingers still round the object, until it feels it
+                reports.append({"op": op, **self._readvance(motor, step, where)})
             elif op == "approach":
                 reports.append({"op": op, **self._approach(motor, step, feel)})
             elif op == "close":
-                reports.append({"op": op, "fingers": motor.close_fingers(force_threshold_n=float(step["force_threshold_n"]))})
+                kw = {"wrap": True} if step.get("wrap") else {}
+                reports.append({"op": op, "fingers": motor.close_fingers(force_threshold_n=float(step["force_threshold_n"]), **kw)})
             elif op == "grip":
                 reports.append({"op": op, "fingers": motor.grip(torque_nm=float(step["torque_nm"]))})
             elif op == "lift":
@@ -74,10 +80,31 @@ class M1(Module):
                 raise ValueError(f"M1: unknown program step {op!r}")
         return reports
 
+    def _readvance(self, motor: Any, step: Mapping[str, Any], where: Any) -> dict[str, Any]:
+        if where is None:
+            raise ValueError("M1: a re-advance needs the hand's position (where)")
+        rot = np.asarray(step["rotation"], dtype=float)
+        here = np.asarray(where(), dtype=float)
+        target = here + rot[:, 2] * float(step["advance_mm"])
+        return motor.approach(list(target), rot, speed_mm_s=float(step["speed_mm_s"]), stop_on_palm_contact=True)
+
     def _approach(self, motor: Any, step: Mapping[str, Any], feel: Any) -> dict[str, Any]:
         target = np.asarray(step["palm_mm"], dtype=float)
         rot = np.asarray(step["rotation"], dtype=float)
         speed = float(step["speed_mm_s"])
+        if step.get("stop_on_palm_contact"):
+            # Power grip: on to the object, the last part slowly, until the palm array feels it.
+            approach = rot[:, 2]
+            slow_from = float(step.get("slow_from_mm", GUARD_MM))
+            motor.approach(list(target - approach * slow_from), rot, speed_mm_s=speed)
+            slow = float(step.get("slow_mm_s", speed))
+            report = motor.approach(list(target), rot, speed_mm_s=slow, stop_on_palm_contact=True)
+            press = float(step.get("press_mm", 0.0))
+            if report.get("palm_contact") and press > 0 and "position_mm" in report:
+                # press the palm on: the hand stays firm against the object while the fingers wrap
+                here = np.asarray(report["position_mm"], dtype=float)
+                motor.approach(list(here + approach * press), rot, speed_mm_s=slow)
+            return {**report, "stopped_by_touch": bool(report.get("palm_contact"))}
         if feel is None:
             return motor.approach(list(target), rot, speed_mm_s=speed)
         approach = rot[:, 2]

@@ -34,7 +34,6 @@ class ReachModel:
     """PMv's body schema for reaching (mm): where the fingertip pads sit beyond the palm."""
 
     pad_depth_mm: float = 105.0  # palm face → fingertip pads along the approach, fingers straight
-    power_depth_mm: float = 10.0  # how far past first palm contact the power approach aims
     via_clearance_mm: float = 60.0  # extra stand-off of the via-posture beyond the fingertips
     safety_margin_mm: float = 25.0  # added to the estimated size (§6.2.4.1)
     approach_speed_mm_s: float = 150.0
@@ -48,6 +47,15 @@ class ReachModel:
     # (≈ 1.3–1.8× in our hand); a gain below 1 converges without oscillating.
     z_gain: float = 1.0
     close_force_n: float = 0.5  # contact threshold while closing (first touch)
+    # Power grip (§6.2.3: palm contact, fingers wrapping): the palm's cushion stands this far
+    # proud of the palm face; the hand opens fully and drives on until the palm array feels the
+    # object, at most power_overshoot_mm past the expected contact.
+    cushion_mm: float = 20.0
+    power_overshoot_mm: float = 25.0
+    power_open_flex_rad: float = -0.8
+    power_open_tip_depth_mm: float = 82.0  # palm face → fingertips with the hand fully open
+    power_slow_mm_s: float = 60.0  # the last part of a power approach, so the object is not shoved
+    power_press_mm: float = 4.0  # after the palm's first touch, press on by this much
 
 
 def hand_rotation(approach_dir: Any, opposition_dir: Any) -> np.ndarray:
@@ -93,24 +101,30 @@ def build_program(
     point = np.asarray(chosen["grasp_point_mm"], dtype=float)
     size = estimate["size_mm"]
     half_depth = 0.5 * extent_along(approach, float(estimate.get("yaw_deg") or 0.0), size)
-    if chosen["grip"] == "palm":
-        # Power: the palm goes to the object's near face (and a little beyond, so it touches) —
-        # from above, no lower than the open fingertips allow above the table.
-        final = point - approach * (half_depth - reach.power_depth_mm)
+    power = chosen["grip"] == "palm"
+    if power:
+        # Power: the palm's cushion to the object's near face, aiming past it (the approach stops
+        # when the palm array feels the object) — from above, no lower than the fully opened
+        # fingertips allow above the table.
+        final = point - approach * (half_depth + reach.cushion_mm - reach.power_overshoot_mm)
         if approach[2] < -0.5:
-            final[2] = max(final[2], reach.table_z_mm + reach.open_tip_depth_mm + reach.tip_clearance_mm)
+            final[2] = max(final[2], reach.table_z_mm + reach.power_open_tip_depth_mm + reach.tip_clearance_mm)
     else:
         # Pad/tripod: the fingertip pads level with the grasp point (centre of mass).
         final = point - approach * reach.pad_depth_mm
     via = point - approach * (half_depth + reach.safety_margin_mm + reach.pad_depth_mm + reach.via_clearance_mm)
     opening_mm = float(chosen["width_mm"]) + 2.0 * reach.safety_margin_mm
+    approach_step = {"op": "approach", "palm_mm": final, "rotation": rot, "speed_mm_s": reach.approach_speed_mm_s * speed,
+                     "stop_on_palm_contact": power}
+    if power:
+        approach_step.update(slow_mm_s=reach.power_slow_mm_s * speed, slow_from_mm=reach.power_overshoot_mm + 30.0,
+                             press_mm=reach.power_press_mm)
     steps = [
-        {"op": "open", "opening_mm": opening_mm},
+        {"op": "open", "opening_mm": opening_mm} | ({"flex_rad": reach.power_open_flex_rad} if power else {}),
         {"op": "spread", "theta_rad": float(chosen.get("spread_rad", 0.0))},
         {"op": "move", "palm_mm": via, "rotation": rot, "speed_mm_s": reach.transport_speed_mm_s * speed},
-        {"op": "approach", "palm_mm": final, "rotation": rot, "speed_mm_s": reach.approach_speed_mm_s * speed,
-         "stop_on_palm_contact": chosen["grip"] == "palm"},
-        {"op": "close", "force_threshold_n": reach.close_force_n},
+        approach_step,
+        {"op": "close", "force_threshold_n": reach.close_force_n} | ({"wrap": True} if power else {}),
     ]
     return {
         "grip": chosen["grip"],
@@ -126,10 +140,25 @@ def build_program(
 
 
 def corrected(program: Mapping[str, Any], alpha_deg: float, z_mm: float, reach: ReachModel | None = None,
-              advance_mm: float = 0.0) -> dict[str, Any]:
+              advance_mm: float = 0.0, shift_x_mm: float = 0.0, keep_closed: bool = False) -> dict[str, Any]:
     """The program after a cerebellar correction (Fig. 6.19): turn by α about the approach axis
     toward the shorter parallel finger, move by z along the opposition axis; open, move, close.
-    ``advance_mm`` moves the goal further along the approach (no finger found the object)."""
+    ``advance_mm`` moves the goal further along the approach (no finger found the object, or the
+    palm is short of it); ``shift_x_mm`` moves it along the hand's x (a power grip's palm offset).
+    With ``keep_closed`` (the palm is short of an object the fingers already hold) the hand does
+    not open: the palm re-approaches by ``advance_mm`` until it feels the object, and the fingers
+    close again."""
+    reach = reach or ReachModel()
+    if keep_closed:
+        rot = np.asarray(program["rotation"], dtype=float)
+        approach = rot[:, 2]
+        final = np.asarray(program["final_mm"], dtype=float) + approach * advance_mm
+        steps = [{"op": "readvance", "advance_mm": float(advance_mm), "rotation": rot,
+                  "speed_mm_s": reach.power_slow_mm_s * 0.5},
+                 {"op": "close", "force_threshold_n": reach.close_force_n, "wrap": True}]
+        out = dict(program)
+        out.update(final_mm=final, steps=steps)
+        return out
     reach = reach or ReachModel()
     rot = np.asarray(program["rotation"], dtype=float)
     approach = rot[:, 2]
@@ -138,14 +167,20 @@ def corrected(program: Mapping[str, Any], alpha_deg: float, z_mm: float, reach: 
     # aligns the finger row with it (toward finger 2, the shorter one).
     turn = axis_rotation(approach, -math.radians(alpha_deg))
     new_rot = turn @ rot
-    final = np.asarray(program["final_mm"], dtype=float) + new_rot[:, 1] * z_mm * reach.z_gain + approach * advance_mm
-    back = final - approach * 20.0
+    final = (np.asarray(program["final_mm"], dtype=float) + new_rot[:, 1] * z_mm * reach.z_gain
+             + new_rot[:, 0] * shift_x_mm * reach.z_gain + approach * advance_mm)
+    power = program["grip"] == "palm"
+    back = final - approach * (reach.power_overshoot_mm + 30.0 if power else 20.0)
+    approach_step = {"op": "approach", "palm_mm": final, "rotation": new_rot, "speed_mm_s": reach.approach_speed_mm_s,
+                     "stop_on_palm_contact": power}
+    if power:
+        approach_step.update(slow_mm_s=reach.power_slow_mm_s, slow_from_mm=reach.power_overshoot_mm + 30.0,
+                             press_mm=reach.power_press_mm)
     steps = [
-        {"op": "open", "opening_mm": None},
+        {"op": "open", "opening_mm": None} | ({"flex_rad": reach.power_open_flex_rad} if power else {}),
         {"op": "move", "palm_mm": back, "rotation": new_rot, "speed_mm_s": reach.approach_speed_mm_s},
-        {"op": "approach", "palm_mm": final, "rotation": new_rot, "speed_mm_s": reach.approach_speed_mm_s,
-         "stop_on_palm_contact": program["grip"] == "palm"},
-        {"op": "close", "force_threshold_n": reach.close_force_n},
+        approach_step,
+        {"op": "close", "force_threshold_n": reach.close_force_n} | ({"wrap": True} if power else {}),
     ]
     out = dict(program)
     out.update(rotation=new_rot, final_mm=final, opposition_dir=new_rot[:, 1], steps=steps)
@@ -189,8 +224,9 @@ class PMv(Module):
         return {"program": program}, self.record(complexity_level(c), t_s=t_s, stage="program",
                                                  **{k: round(v, 3) for k, v in c.items()})
 
-    def correct(self, *, program, alpha_deg, z_mm, reach=None, advance_mm=0.0, t_s=None) -> tuple[dict[str, Any], ActivationRecord]:
-        new = corrected(program, alpha_deg, z_mm, reach, advance_mm)
+    def correct(self, *, program, alpha_deg, z_mm, reach=None, advance_mm=0.0, shift_x_mm=0.0, keep_closed=False,
+                t_s=None) -> tuple[dict[str, Any], ActivationRecord]:
+        new = corrected(program, alpha_deg, z_mm, reach, advance_mm, shift_x_mm, keep_closed)
         c = program_complexity(new, program["rotation"], program["final_mm"])
         return {"program": new}, self.record(complexity_level(c), t_s=t_s, stage="correct",
                                              **{k: round(v, 3) for k, v in c.items()})

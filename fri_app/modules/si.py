@@ -20,6 +20,30 @@ CELL_THRESHOLD_N = 0.05  # a cell is active above this normal force
 CONTACT_THRESHOLD_N = 0.3  # a finger touches when its cells sum above this
 FORCE_SCALE_N = 10.0  # force at which SI's force term is at 1 − e^(−1)
 FINGERS = ("f1", "f2", "f3")
+# The palm array's cells lie over the palm cushion's face (robot_sim: 60 mm along hand x, 40 mm
+# along hand y; rows along y, columns along x): SI's map of where on the palm the object presses.
+PALM_FACE_MM = (40.0, 60.0)  # (rows: hand y, columns: hand x)
+
+
+def palm_centroid_mm(cells: Any, face_mm: tuple[float, float] = PALM_FACE_MM) -> list[float] | None:
+    """Centre of pressure on the palm array in the hand frame (x, y mm from the palm's centre),
+    or None when nothing presses. Along an axis on which the pressure reaches both edges of the
+    array (a face larger than the palm) the object covers the palm: that offset is 0 — where a
+    flat face's few contact points carry its force says nothing of where the object is."""
+    pad = read_pad(cells)
+    if pad["centroid"] is None:
+        return None
+    a = np.asarray(cells, dtype=float)
+    rows, cols = a.shape
+    active = a > CELL_THRESHOLD_N
+    row, col = pad["centroid"]
+    y = (row + 0.5) / rows * face_mm[0] - face_mm[0] / 2.0
+    x = (col + 0.5) / cols * face_mm[1] - face_mm[1] / 2.0
+    if active[0, :].any() and active[-1, :].any():
+        y = 0.0
+    if active[:, 0].any() and active[:, -1].any():
+        x = 0.0
+    return [float(x), float(y)]
 
 
 def read_pad(cells: Any) -> dict[str, Any]:
@@ -51,16 +75,24 @@ class SI(Module):
         total = sum(p["force_n"] for p in pads.values())
         active = sum(p["active_cells"] for p in pads.values())
         cells = sum(p["cells"] for p in pads.values()) or 1
+        # Which links of each finger touch: the fingertip pad ("dist") and, where the body has
+        # them, the proximal phalanx's cells ("prox") — how far a power grip wraps.
+        links = {f: {"dist": pads[f]["contact"], "prox": bool(pads.get(f"{f}_prox", {}).get("contact", False))}
+                 for f in fingers}
         outputs = {
             "pads": pads,
             "contacts": contacts,
             "palm_contact": bool(pads.get("palm", {}).get("contact", False)),
             "total_force_n": total,
+            "links": links,
+            "touching": [f for f in fingers if links[f]["dist"] or links[f]["prox"]],
+            "wrap_links": sum(int(v["dist"]) + int(v["prox"]) for v in links.values()),
+            "palm_centroid_mm": palm_centroid_mm(tactile["palm"]) if "palm" in tactile and pads["palm"]["contact"] else None,
         }
         # Work: the share of cells carrying pressure and the force they signal.
         level = 0.5 * math.sqrt(active / cells) + 0.5 * (1.0 - math.exp(-total / FORCE_SCALE_N))
         return outputs, self.record(level, t_s=t_s, active_cells=active, total_force_n=round(total, 4),
-                                    contacts=len(contacts))
+                                    contacts=len(contacts), wrap_links=outputs["wrap_links"])
 
 
 def force_balance(pads: Mapping[str, Mapping[str, Any]]) -> float:

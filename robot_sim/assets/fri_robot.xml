@@ -81,6 +81,14 @@
                             contype="1" conaffinity="1" condim="4" friction="1 0.02 0.0001"
                             rgba="0.2 0.2 0.22 1"/>
                       <site name="palm" pos="0 0 0.045" size="0.005"/>
+                      <!-- the palm's cushion (the fleshy pad of a palm): it stands 20 mm proud of the
+                           palm face between the finger roots, so an object wider than the gap between
+                           them can still press the palm; the palm's tactile array lies on its face.
+                           Soft tissue the fingers fold over: it touches the object (contype 2 meets
+                           the object's conaffinity bit 2) but not the fingers or the table. -->
+                      <geom name="palm_cushion" type="box" pos="0 0 0.055" size="0.03 0.02 0.01" mass="0.02"
+                            contype="2" conaffinity="0" condim="4" friction="1.2 0.02 0.0001"
+                            rgba="0.3 0.22 0.2 1"/>
                       <!-- camera head on a bracket on the thumb side (hand -y); image up = hand +y, so when
                            looking down at an object the hand is above the eyes -->
                       <geom name="bracket_geom" type="box" pos="0 -0.09 0.0" size="0.02 0.04 0.01" mass="0.05"/>
@@ -155,7 +163,7 @@
     <body name="object" pos="0.7 0 0.06">
       <freejoint name="object_free"/>
       <geom name="object_geom" type="box" size="0.03 0.03 0.06" mass="0.15" rgba="0.92 0.92 0.9 1"
-            contype="1" conaffinity="1" condim="4" friction="1 0.02 0.0001"/>
+            contype="1" conaffinity="3" condim="4" friction="1 0.02 0.0001"/>
     </body>
   </worldbody>
 
@@ -189,6 +197,12 @@
     <position name="a_f2" class="finger" joint="f2_j1"/>
     <position name="a_f3" class="finger" joint="f3_j1"/>
     <position name="a_spread" class="finger" joint="f2_spread" kp="20" forcerange="-5 5"/>
+    <!-- the breakaway (Barrett's TorqueSwitch): when a finger's proximal link is stopped by the
+         object, its coupling lets go and the distal link goes on closing with this torque (N·m),
+         wrapping the object; idle (0) otherwise -->
+    <motor name="a_f1_wrap" joint="f1_j2" ctrlrange="-0.5 0.5"/>
+    <motor name="a_f2_wrap" joint="f2_j2" ctrlrange="-0.5 0.5"/>
+    <motor name="a_f3_wrap" joint="f3_j2" ctrlrange="-0.5 0.5"/>
     <position name="a_pan_left" class="eye" joint="pan_left"/>
     <position name="a_pan_right" class="eye" joint="pan_right"/>
   </actuator>
