@@ -68,6 +68,46 @@ def test_coarse_scan_planes_are_exactly_the_1mm_resample(nan):
     _same_pngs(img, prepared)
 
 
+def _ties(voxel_mm: int):
+    g = template.grid(voxel_mm)
+    vol = np.zeros(g.shape, dtype=np.float32)
+    vol[10, 20, 15] = vol[30, 20, 15] = 5.0  # two equal peaks: the first in C order wins
+    vol[12, 13, 14] = vol[5, 30, 20] = -5.0
+    return template.make_image(vol, g.affine)
+
+
+def _plateau(voxel_mm: int, sign: float):
+    g = template.grid(voxel_mm)
+    vol = np.zeros(g.shape, dtype=np.float32)
+    vol[g.brain] = sign  # a flat map: ties everywhere
+    return template.make_image(vol, g.affine)
+
+
+@pytest.mark.parametrize("voxel_mm", [3, 4])
+def test_coarse_extremes_are_those_of_the_1mm_volume(voxel_mm):
+    """The exact extremes without the 1 mm volume: the same voxel (first among equals) and
+    value as argmax/argmin over it; None (the whole volume is made) where that is not cheap."""
+    g = template.grid(voxel_mm)
+    rng = np.random.default_rng(voxel_mm)
+    noise = np.zeros(g.shape, dtype=np.float32)
+    noise[g.brain] = rng.normal(0, 1, int(g.brain.sum()))
+    imgs = [template.make_image(noise, g.affine), template.make_image(rng.normal(0, 1, g.shape), g.affine),
+            _ties(voxel_mm), _plateau(voxel_mm, 1.0), _plateau(voxel_mm, -1.0)]
+    exact = []
+    for img in imgs:
+        src = np.asarray(img.dataobj, dtype=np.float32)
+        got = render._CoarsePlanes(src, img.affine, clean=False).extremes()
+        want = render._finite(render._map_on_template(img))[1]
+        exact.append(got is not None)
+        if got is not None:
+            assert (got.i_min, got.i_max, got.lo, got.hi) == (want.i_min, want.i_max, want.lo, want.hi)
+        prepared = render.prepare(img, planes=True)
+        assert (prepared.ext.i_min, prepared.ext.i_max, prepared.ext.lo, prepared.ext.hi) == \
+            (want.i_min, want.i_max, want.lo, want.hi)
+    assert exact == [True, True, True, False, False]  # flat maps: ties everywhere (or with the 0 outside)
+    _same_pngs(imgs[2], render.prepare(imgs[2], planes=True))
+
+
 def test_prepared_1mm_map_with_nan_and_planes_flag():
     """planes=True on a map already on the template grid keeps the whole (cleaned) volume."""
     img = paint.activation_map({"AIP_L": 0.9})

@@ -128,7 +128,10 @@ class _CoarsePlanes:
     """A map on an axis-aligned coarse grid seen as the 1 mm template volume, one plane at a
     time: ``vol[i, :, :]``, ``vol[:, j, :]`` and ``vol[:, :, k]`` give exactly (bit for bit) the
     plane of ``template.to_template_grid(data, affine)`` — the same three linear passes in the
-    same order, each restricted to the two source planes the wanted one is made of."""
+    same order, each output voxel from the same two inputs with the same weight, only over the
+    voxels wanted (see :meth:`block`)."""
+
+    MAX_CELLS = 512  # near-ties to look at before :meth:`extremes` gives up
 
     def __init__(self, data: np.ndarray, affine: np.ndarray, clean: bool) -> None:
         tpl = template.load_template()
@@ -138,6 +141,7 @@ class _CoarsePlanes:
         self.shape = tuple(tpl.shape)
         self.clean = clean  # the volume had NaN/inf: paint them as 0, as _finite does
         self.nbytes = self.src.nbytes
+        self._axes = [self._weights(a) for a in range(3)]
 
     @staticmethod
     def usable(data: np.ndarray, affine: np.ndarray) -> bool:
@@ -148,9 +152,9 @@ class _CoarsePlanes:
         m = np.linalg.inv(affine) @ tpl.affine
         return bool(np.allclose(m[:3, :3], np.diag(np.diag(m[:3, :3]))))
 
-    def _weights(self, axis: int, n_src: int):
-        """template._upsample_axis's sample positions and weights along one axis."""
-        n_out = self.shape[axis]
+    def _weights(self, axis: int):
+        """template._upsample_axis's source indices, weights and inside mask along one axis."""
+        n_src, n_out = self.src.shape[axis], self.shape[axis]
         s = self.m[axis, axis] * np.arange(n_out) + self.m[axis, 3]
         inside = (s >= -1e-9) & (s <= n_src - 1 + 1e-9)
         s = np.clip(s, 0, n_src - 1)
@@ -159,24 +163,26 @@ class _CoarsePlanes:
         i1 = np.minimum(i0 + 1, n_src - 1)
         return i0, i1, w, inside.astype(np.float32)
 
-    def _pass(self, src: np.ndarray, axis: int, n_src: int, at: int | None) -> np.ndarray:
-        i0, i1, w, inside = self._weights(axis, n_src)
-        if at is not None:  # only output index ``at``: src holds just its two source planes
-            i0, i1, w, inside = (np.array([0]), np.array([0 if i1[at] == i0[at] else 1]),
-                                 w[at:at + 1], inside[at:at + 1])
-        shape = [1] * src.ndim
-        shape[axis] = w.size
-        w = w.reshape(shape)
-        out = np.take(src, i0, axis=axis) * (1 - w) + np.take(src, i1, axis=axis) * w
-        return out * inside.reshape(shape)
+    def block(self, sels) -> np.ndarray:
+        """``to_template_grid(src)[np.ix_(*sels)]`` bit for bit (``sels``: three index arrays)
+        without the rest of the volume: each pass only over its wanted outputs, from the source
+        planes they are made of."""
+        srcs = [np.unique(np.concatenate([i0[sel], i1[sel]]))
+                for (i0, i1, _, _), sel in zip(self._axes, sels)]
+        out = self.src[np.ix_(*srcs)]
+        for axis, ((i0, i1, w, inside), sel, src) in enumerate(zip(self._axes, sels, srcs)):
+            shape = [1, 1, 1]
+            shape[axis] = len(sel)
+            wa = w[sel].reshape(shape)
+            out = (np.take(out, np.searchsorted(src, i0[sel]), axis=axis) * (1 - wa)
+                   + np.take(out, np.searchsorted(src, i1[sel]), axis=axis) * wa)
+            out = out * inside[sel].reshape(shape)
+        return out
 
     def plane(self, axis: int, index: int) -> np.ndarray:
-        n_src = self.src.shape[axis]
-        i0, i1, _, _ = self._weights(axis, n_src)
-        out = np.take(self.src, sorted({int(i0[index]), int(i1[index])}), axis=axis)
-        for a in range(3):
-            out = self._pass(out, a, self.src.shape[a], index if a == axis else None)
-        out = np.ascontiguousarray(np.take(out, 0, axis=axis), dtype=np.float32)
+        sels = [np.arange(n) for n in self.shape]
+        sels[axis] = np.array([int(index)])
+        out = np.ascontiguousarray(np.take(self.block(sels), 0, axis=axis), dtype=np.float32)
         if self.clean:
             out = np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
         return out
@@ -191,6 +197,74 @@ class _CoarsePlanes:
             if not isinstance(k, slice):
                 return self.plane(axis, int(k))
         raise TypeError("index one plane: vol[i, :, :], vol[:, j, :] or vol[:, :, k]")
+
+    def extremes(self) -> Extremes | None:
+        """``Extremes.of`` the 1 mm volume, exactly, without making it (a few ms instead of
+        ~80); None when that is not sure to be cheap and exact: non-finite values, or the
+        extreme is the 0 of the voxels outside the scan (ties everywhere), or many near-ties.
+
+        Every 1 mm voxel inside is a convex combination of the 8 corners of its coarse cell
+        (up to a few float32 roundings), so only cells whose corners reach the best value
+        found can hold the extreme: those voxels are computed exactly (:meth:`block`) and the
+        first in C order among the equal best is taken, as argmax/argmin do."""
+        if not np.isfinite(self.src).all() or np.abs(self.src).max(initial=0.0) > 1e30:
+            return None
+        hi = self._extreme(+1)
+        lo = self._extreme(-1) if hi is not None else None
+        if hi is None or lo is None:
+            return None
+        return Extremes(lo[0], hi[0], lo[1], hi[1])
+
+    def _extreme(self, sign: int) -> tuple[int, float] | None:
+        src = self.src * np.float32(sign)  # negation is exact: min of src = -max of -src
+        tol = 1e-5 * float(np.abs(src).max(initial=0.0)) + 1e-30  # >> the roundings (~1e-6)
+        members = []  # per axis: the cells used and, for each, its 1 mm voxels
+        for i0, _, _, inside in self._axes:
+            inner = np.nonzero(inside > 0)[0]
+            cells = np.unique(i0[inner])
+            members.append((cells, {int(c): inner[i0[inner] == c] for c in cells}))
+        if any(len(cells) == 0 for cells, _ in members):
+            return None
+        outside = any(bool((inside == 0).any()) for _, _, _, inside in self._axes)
+        # an upper bound of each cell's voxels: the interpolation is linear in each axis's
+        # weight, so along each axis its largest value is at the cell's smallest or largest
+        # weight; three such passes bound the trilinear value (float64, then ``tol``)
+        ub = src.astype(np.float64)
+        for axis, ((cells, groups), (i0, i1, w, _)) in enumerate(zip(members, self._axes)):
+            shape = [1, 1, 1]
+            shape[axis] = len(cells)
+            lo_w = np.array([w[groups[int(c)]].min() for c in cells], dtype=np.float64).reshape(shape)
+            hi_w = np.array([w[groups[int(c)]].max() for c in cells], dtype=np.float64).reshape(shape)
+            a = np.take(ub, cells, axis=axis)
+            b = np.take(ub, np.array([i1[groups[int(c)][0]] for c in cells]), axis=axis)
+            ub = np.maximum(a + (b - a) * lo_w, a + (b - a) * hi_w)
+
+        def best_in(cell_idx) -> tuple[float, int]:
+            sels = [groups[int(cells[c])] for (cells, groups), c in zip(members, cell_idx)]
+            vals = self.block(sels) * np.float32(sign)
+            top = vals.max()
+            o, p, q = (sels[a][ix] for a, ix in enumerate(np.nonzero(vals == top)))
+            flat = np.ravel_multi_index((o, p, q), self.shape)
+            return float(top), int(flat.min())
+
+        # branch and bound: cells by their bound, best first, until no cell left
+        # can reach the best voxel found
+        flat_ub = ub.ravel()
+        seeds = np.flatnonzero(flat_ub == flat_ub.max())[:8]
+        best = max(best_in(np.unravel_index(int(i), ub.shape)) for i in seeds)
+        if outside and best[0] <= 0:
+            return None  # the 0 outside the scan may be the extreme, in many places
+        cand = np.flatnonzero(flat_ub >= best[0] - tol)
+        if len(cand) > self.MAX_CELLS:
+            return None
+        found = [best]
+        for i in cand[np.argsort(-flat_ub[cand], kind="stable")]:
+            if flat_ub[i] < max(v for v, _ in found) - tol:
+                break
+            found.append(best_in(np.unravel_index(int(i), ub.shape)))
+        top = max(v for v, _ in found)
+        flat = min(i for v, i in found if v == top)
+        return flat, float(np.float32(top) * np.float32(sign))
 
 
 @dataclass(frozen=True)
@@ -227,13 +301,19 @@ def prepare(img, planes: bool = False) -> Prepared:
     """
     if isinstance(img, Prepared):
         return img
-    fine = np.ascontiguousarray(_map_on_template(img))  # argmax of a Fortran-ordered map copies it
-    data, ext = _finite(fine)
     if planes:
         src = np.asanyarray(img.dataobj)
         src = src[..., 0] if src.ndim == 4 and src.shape[3] == 1 else src
-        if _CoarsePlanes.usable(src, img.affine):  # _finite cleaned the volume: clean planes too
+        if _CoarsePlanes.usable(src, img.affine):
+            coarse = _CoarsePlanes(src, img.affine, clean=False)
+            ext = coarse.extremes()
+            if ext is not None:
+                return Prepared(coarse, ext)
+            fine = _map_on_template(img)  # the exact extremes from the whole volume
+            data, ext = _finite(fine)
             return Prepared(_CoarsePlanes(src, img.affine, clean=data is not fine), ext)
+    fine = np.ascontiguousarray(_map_on_template(img))  # argmax of a Fortran-ordered map copies it
+    data, ext = _finite(fine)
     return Prepared(data, ext)
 
 
