@@ -104,14 +104,21 @@ class FrameSender:
         self.sent = 0
         self.dropped = 0
 
+    def started(self) -> None:
+        """Say the trial has started (``t_s`` None: no sample yet; building the scene comes first)."""
+        self._put({"run_id": self.run_id, "index": self.index, "t_s": None, "areas": {}, "geoms": {}})
+
     def __call__(self, frame: dict) -> None:
         now = time.monotonic()
         if now - self.last_s < self.min_dt_s:
             return
         self.last_s = now
+        self._put({"run_id": self.run_id, "index": self.index, "t_s": frame["t_s"],
+                   "areas": frame["areas"], "geoms": frame["geoms"]})
+
+    def _put(self, msg: dict) -> None:
         try:
-            self.queue.put_nowait({"run_id": self.run_id, "index": self.index, "t_s": frame["t_s"],
-                                   "areas": frame["areas"], "geoms": frame["geoms"]})
+            self.queue.put_nowait(msg)
             self.sent += 1
         except Exception:  # noqa: BLE001 — queue.Full, a closed queue: the frame is dropped
             self.dropped += 1
@@ -133,6 +140,7 @@ def execute_trial(inputs: dict, fn_path: str, live_tag: tuple[str, int] | None =
         if live_tag is not None and _LIVE_QUEUE is not None and trial_mod is not None:
             sink, sinks = FrameSender(_LIVE_QUEUE, *live_tag), trial_mod.FRAME_SINKS
             sinks.append(sink)
+            sink.started()
         if fn_path == DEFAULT_TRIAL_FN:
             from fri_app.trial import TrialInputs
 
@@ -461,7 +469,8 @@ class LiveState:
         self._ended: set[int] = set()        # finished trials: a frame still in the queue is late
 
     def take_frame(self, msg: dict) -> dict | None:
-        """Keep a running trial's newest frame; returns its entry (None for a late frame)."""
+        """Keep a running trial's newest frame; returns its entry (None for a late frame, or for a
+        trial's start message: ``t_s`` None, no sample yet)."""
         index = int(msg["index"])
         areas = dict(msg.get("areas") or {})
         now = time.monotonic()
@@ -473,7 +482,10 @@ class LiveState:
                 info = self.trials.get(index) or {}
                 entry = self._running[index] = {
                     "index": index, "condition": info.get("condition"), "object": info.get("object"),
-                    "started_s": now, "frames": 0, "peak": 0.0}
+                    "started_s": now, "frames": 0, "peak": 0.0, "t_s": None, "areas": {}, "geoms": {}}
+            if msg.get("t_s") is None:
+                self.changed_s = now
+                return None
             entry = dict(entry, t_s=float(msg["t_s"]), areas=areas, geoms=msg.get("geoms") or {},
                          updated_s=now, frames=entry["frames"] + 1,
                          peak=max([entry["peak"], *(float(v) for v in areas.values())]))
@@ -493,13 +505,16 @@ class LiveState:
             self._running.clear()
 
     def running(self) -> list[dict]:
-        """The trials running now, the earliest started first (it stays first until it ends)."""
+        """The trials running now, the earliest started first (it stays first until it ends);
+        ``frames`` is 0 (and ``t_s`` None) for one that has not taken its first sample yet."""
         with self._lock:
             return sorted(self._running.values(), key=lambda e: (e["started_s"], e["index"]))
 
     def running_trial(self, index: int) -> dict | None:
+        """Trial ``index``'s newest frame while it runs (None before its first sample, or after)."""
         with self._lock:
-            return self._running.get(int(index))
+            entry = self._running.get(int(index))
+            return entry if entry is not None and entry["frames"] > 0 else None
 
 
 class RunService:

@@ -112,7 +112,8 @@ def test_sse_streams_the_running_trial_and_the_scene_follows_it(tmp_path):
                 "t_s", "levels", "source", "running"} <= set(f)
     for f in running:
         index = f["trial"]["index"]
-        assert index == f["running"][0]["index"] and f["t_s"] == f["running"][0]["t_s"]
+        first = next(r for r in f["running"] if r["t_s"] is not None)  # the earliest started, sampled
+        assert (index, f["t_s"]) == (first["index"], first["t_s"])
         # built before that trial was stored (5 ms: the commit precedes the stream's notice of it)
         assert f["time_s"] <= rows[index][0] + 0.005
         assert f["levels"] and all(0.0 <= v <= 1.0 for v in f["levels"].values())
@@ -168,6 +169,9 @@ def test_frame_sender_throttles_and_drops_without_raising():
 def test_live_state_ignores_late_frames_and_orders_by_start():
     st = LiveState(3)
     st.trials = {0: {"condition": "a", "object": "box:60x60x120"}, 1: {"condition": "b", "object": None}}
+    assert st.take_frame({"index": 1, "t_s": None, "areas": {}, "geoms": {}}) is None  # started
+    assert [(e["index"], e["frames"], e["t_s"]) for e in st.running()] == [(1, 0, None)]
+    assert st.running_trial(1) is None  # nothing to show before its first sample
     st.take_frame({"index": 1, "t_s": 0.1, "areas": {"X": 0.2}, "geoms": {}})
     time.sleep(0.002)
     st.take_frame({"index": 0, "t_s": 0.0, "areas": {"X": 0.5}, "geoms": {}})

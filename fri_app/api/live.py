@@ -10,9 +10,10 @@ runner only ever writes that state, so no client can slow a simulation. Frames a
 "running": [{"index", "condition", "t_s"}, …]}``
 
 ``running`` lists the trials running now in the workers, each at the simulated time of its
-newest streamed sample (``fri_app.runner.FrameSender``), the earliest started first. When a trial
-is running, ``source`` is ``"running"`` and ``trial``, ``t_s`` and ``levels`` are that first
-running trial's newest sample: the simulation as it goes. Otherwise (between trials, during the
+newest streamed sample (``fri_app.runner.FrameSender``; null before its first one, while the
+worker builds the scene), the earliest started first. When a running trial has a sample,
+``source`` is ``"running"`` and ``trial``, ``t_s`` and ``levels`` are the first such trial's
+newest sample: the simulation as it goes. Otherwise (between trials, during the
 analysis, or on a Dask executor, whose workers do not stream) ``source`` is ``"replay"`` and they
 replay, at simulated speed and in a loop, the activation series of the trial that finished last;
 before any of either, ``source`` is null, ``trial`` and ``t_s`` null and ``levels`` ``{}``. The
@@ -52,8 +53,9 @@ def frame(app, run_id: str, seq: int) -> dict:
            "trials_finished": n_done, "n_trials": n, "trial": None, "t_s": None, "levels": {},
            "source": None,
            "running": [{"index": r["index"], "condition": r["condition"], "t_s": r["t_s"]} for r in running]}
-    if running:  # the simulation as it goes: the earliest started running trial's newest sample
-        now = running[0]
+    sampled = [r for r in running if r["frames"] > 0]
+    if sampled:  # the simulation as it goes: the earliest started running trial's newest sample
+        now = sampled[0]
         out["source"] = "running"
         out["trial"] = {"index": now["index"], "condition": now["condition"]}
         out["t_s"] = now["t_s"]
