@@ -29,6 +29,16 @@ router = APIRouter(tags=["atlas"])
 ZOOM = 2
 
 
+def _png_small(bgr: np.ndarray) -> bytes:
+    """PNG at zlib level 9: fetched once per cut, so bytes matter more than the ~5 ms."""
+    import cv2
+
+    ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
 def _b64(arr: np.ndarray) -> str:
     return base64.b64encode(np.ascontiguousarray(arr).tobytes()).decode("ascii")
 
@@ -84,7 +94,7 @@ def planes(xyz_mm: tuple[float, float, float], convention: str) -> dict:
             col = ijk[0] if convention == "neurological" else shape[0] - 1 - ijk[0]
         views[view] = {"width": int(bgr.shape[1]), "height": int(bgr.shape[0]),
                        "crosshair": [int(col * ZOOM + ZOOM // 2), int(row * ZOOM + ZOOM // 2)],
-                       "base_png": base64.b64encode(render._encode(bgr)).decode("ascii"), "areas": areas}
+                       "base_png": base64.b64encode(_png_small(bgr)).decode("ascii"), "areas": areas}
     return {"xyz_mm": [float(v) for v in mm], "convention": convention, "zoom": ZOOM,
             "active_min": paint.ACTIVE_MIN, "crosshair_rgb": list(render.CROSS[::-1]),
             "hot_rgb": _b64(render.HOT[:, ::-1].astype(np.uint8)), "views": views}

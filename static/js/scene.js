@@ -4,6 +4,21 @@
 import { get, post } from "./api.js";
 
 const MAX_SEEKS_PER_S = 12;
+const SOFTWARE_DPR = 0.5;
+
+// Is WebGL drawn in software here (SwiftShader, llvmpipe, or no WebGL at all)?
+export function softwareWebGL() {
+  try {
+    const gl = document.createElement("canvas").getContext("webgl");
+    if (!gl) return true;
+    const ext = gl.getExtension("WEBGL_debug_renderer_info");
+    const name = String(ext ? gl.getParameter(ext.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER));
+    gl.getExtension("WEBGL_lose_context")?.loseContext();
+    return /swiftshader|llvmpipe|softpipe|software/i.test(name);
+  } catch {
+    return true;
+  }
+}
 
 export class Scene {
   constructor({ frame, status, trialSelect, caption }) {
@@ -29,8 +44,13 @@ export class Scene {
       const info = await get("/api/scene");
       this.info = info;
       const host = info.host === "0.0.0.0" || info.host === "::" ? location.hostname : info.host;
-      this.frame.src = `${location.protocol}//${host}:${info.port}/`;
-      this.status.textContent = `viser on port ${info.port}`;
+      // Without a GPU the browser draws viser's WebGL on the CPU, which the simulation shares:
+      // there the scene renders at half resolution (viser's fixedDpr), a quarter of the pixels.
+      const software = softwareWebGL();
+      const params = software ? `?fixedDpr=${SOFTWARE_DPR}` : "";
+      this.frame.src = `${location.protocol}//${host}:${info.port}/${params}`;
+      this.frame.dataset.renderer = software ? "software" : "gpu";
+      this.status.textContent = `viser on port ${info.port}` + (software ? " · no GPU: drawn at half resolution" : "");
     } catch (err) {
       this.status.textContent = `3-D scene unavailable: ${err.message}`;
     }
