@@ -622,6 +622,9 @@ class _PreparedMaps:
                 self._worker.start()
 
     def _work(self) -> None:
+        from fri_app.brain_atlas import render
+
+        render._anatomy_u8()  # once per process: the first drawing would pay it otherwise
         while True:
             store, run_id, images = self._jobs.get()
             res = CACHE.peek(run_id)  # never analyse a run again just to prepare its maps
