@@ -71,23 +71,17 @@ def power_main(out_dir: Path, quick: bool) -> int:
     pert = [r for r in rows if r["inputs"].get("perturb") is not None]
     cmd = "python bench/bench_motor.py --power" + (" --quick" if quick else "")
     when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    lines = [f"# Power grips (issue 5): palm contact and wrapping
-
-Command: `{cmd}` — {when}
-",
+    lines = [f"# Power grips (issue 5): palm contact and wrapping\n\nCommand: `{cmd}` — {when}\n",
              "What the hand touches is read from the body's ground truth after the firm grip, before the lift "
-             "(`truth.link_contacts()`); `palm array` is what the palm's tactile array felt then (N).
-",
-             "## Unperturbed
-", "| object | d, slant, view | approach | palm | palm array N | fingers | links touching "
+             "(`truth.link_contacts()`); `palm array` is what the palm's tactile array felt then (N).\n",
+             "## Unperturbed\n", "| object | d, slant, view | approach | palm | palm array N | fingers | links touching "
              "| lifted mm | success | corrections (power) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in plain:
         i = r["inputs"]
         lines.append(f"| {i['object']} | {i['distance_mm']:g}, {i['slant_deg']:g}, {i['view_deg']:g} | {r['approach']} | "
                      f"{'yes' if r['palm'] else 'no'} | {r['palm_array_n']} | {r['fingers']} | {', '.join(r['links'])} | "
                      f"{r['lifted_mm']:.0f} | {'yes' if r['success'] else r['failure']} | {r['corrections']} ({r['power_corrections']}) |")
-    lines += ["", "## Perturbed (±15 mm along the grasp axis after vision)
-",
+    lines += ["", "## Perturbed (±15 mm along the grasp axis after vision)\n",
               "| object | perturb mm | palm | fingers | success | power corrections | reasons |", "|---|---|---|---|---|---|---|"]
     for r in pert:
         i = r["inputs"]
@@ -97,17 +91,14 @@ Command: `{cmd}` — {when}
     def share(rs, key):
         return 100.0 * sum(1 for r in rs if r[key]) / max(1, len(rs))
     wide = [r for r in plain if _width(r["inputs"]["object"]) >= 60]
-    lines += ["", "## Summary
-",
+    lines += ["", "## Summary\n",
               f"- unperturbed: {len(plain)} trials, success {share(plain, 'success'):.0f} %, palm contact "
               f"{share(plain, 'palm'):.0f} % (objects ≥ 60 mm wide: {share(wide, 'palm'):.0f} % of {len(wide)}), "
               f"all three fingers {100.0 * sum(1 for r in plain if r['fingers'] == 3) / max(1, len(plain)):.0f} %",
               f"- perturbed: {len(pert)} trials, success {share(pert, 'success'):.0f} %, with ≥ 1 power correction "
               f"{100.0 * sum(1 for r in pert if r['power_corrections']) / max(1, len(pert)):.0f} %",
               f"- wall time {time.perf_counter() - t0:.0f} s (two worker processes)"]
-    text = "
-".join(lines) + "
-"
+    text = "\n".join(lines) + "\n"
     (out_dir / "motor_power.md").write_text(text)
     print(text)
     return 0

@@ -813,7 +813,8 @@ class _Trial:
             if power:
                 extra = {"palm_centroid_mm": si_now.get("palm_centroid_mm"),
                          "palm_gap_mm": _palm_gap_mm(si_now, self.sensors.proprioception()),
-                         "round_object": _round_about_the_vertical(self.plan["estimate"])}
+                         "round_object": _round_about_the_vertical(self.plan["estimate"]),
+                         "expect_palm": bool(program.get("expect_palm", True))}
             cb_out, cb_rec = self.cb.work(extensions_mm=ext, inter_finger_mm=HAND.inter_finger_mm, expect=expect,
                                           contacts=contacts, t_s=self.t, **extra)
             # What touch said at this check (SI): palm, fingers, links (the last check is the grasp).

@@ -241,3 +241,105 @@ def test_gaze_on_the_table_plane_and_vergence_point_hand_worked():
     # Looking level (no declination) gives no table point; parallel axes give no vergence point.
     level = dict(prop, eye_direction={"left": [1.0, 0.0, 0.0], "right": [1.0, 0.0, 0.0]})
     assert table_point_mm(level) is None and fixation_point_mm(level) is None
+
+
+# -- the power grip: SI's palm and links, the cerebellum's enclosure model, PMv's program ---------
+def test_si_palm_centre_of_pressure_and_links_hand_worked():
+    from fri_app.modules.si import palm_centroid_mm
+
+    palm = np.zeros((6, 6))
+    palm[4, 2] = 1.0  # row 4 of 6 over 40 mm along y: (4.5/6)·40 − 20 = +10 mm; column 2 of 6 over 60 mm: −5 mm
+    np.testing.assert_allclose(palm_centroid_mm(palm), [-5.0, 10.0])
+    palm[0, 2] = palm[5, 2] = 1.0  # pressure from edge to edge along y: the face covers the palm
+    assert palm_centroid_mm(palm)[1] == 0.0
+    assert palm_centroid_mm(np.zeros((6, 6))) is None
+    prox = np.zeros((8, 3))
+    prox[2, 1] = 0.8
+    out, rec = SI().work(tactile={"f1": np.zeros((8, 5)), "f2": np.full((8, 5), 0.05), "f3": np.zeros((8, 5)),
+                                  "palm": np.zeros((6, 6)), "f1_prox": prox, "f2_prox": np.zeros((8, 3)),
+                                  "f3_prox": np.zeros((8, 3))})
+    assert out["links"]["f1"] == {"dist": False, "prox": True} and out["links"]["f2"] == {"dist": True, "prox": False}
+    assert out["touching"] == ["f1", "f2"] and out["wrap_links"] == 2 and out["contacts"] == ["f2"]
+    assert out["palm_centroid_mm"] is None and rec.quantities["wrap_links"] == 2
+
+
+def test_power_forward_model_corrections_hand_worked():
+    cb = Cerebellum()
+    ext = {"e1": 40.0, "e2": 40.0, "e3": 40.0}
+    full = {"palm": True, "e1": True, "e2": True, "e3": True}
+    # Palm, three fingers: nothing to correct whatever the palm's centre of pressure says.
+    out, quiet = cb.work(extensions_mm=ext, inter_finger_mm=52, expect="enclosure", contacts=full,
+                         palm_centroid_mm=[0.0, 9.0], round_object=True)
+    assert "correction" not in out
+    # The palm 12 mm short of the object (from the proximal links' contacts): re-approach by 12 mm
+    # with the fingers kept round the object; 3 mm is under the 5 mm threshold.
+    out, rec = cb.work(extensions_mm=ext, inter_finger_mm=52, expect="enclosure", contacts=dict(full, palm=False),
+                       palm_gap_mm=12.0)
+    c = out["correction"]
+    assert c["power"] and c["advance_mm"] == 12.0 and c["keep_closed"] and c["apply_z_mm"] == 0.0
+    assert rec.level > quiet.level
+    out, _ = cb.work(extensions_mm=ext, inter_finger_mm=52, expect="enclosure", contacts=dict(full, palm=False),
+                     palm_gap_mm=3.0)
+    assert "correction" not in out
+    # The gap unknown (no proximal contact): the search step.
+    out, _ = cb.work(extensions_mm=ext, inter_finger_mm=52, expect="enclosure", contacts=dict(full, palm=False))
+    assert out["correction"]["advance_mm"] == 10.0
+    # A round object 8 mm toward the fingers on the palm and finger 3 empty: shift 8 mm along +y;
+    # the same offset on a box says nothing (its edge need not be its centre line).
+    part = dict(full, e3=False)
+    out, _ = cb.work(extensions_mm=ext, inter_finger_mm=52, expect="enclosure", contacts=part,
+                     palm_centroid_mm=[3.0, 8.0], round_object=True)
+    c = out["correction"]
+    assert c["z_mm"] == 8.0 and c["shift_x_mm"] == 0.0 and not c["keep_closed"] and c["advance_mm"] == 0.0
+    out, _ = cb.work(extensions_mm=ext, inter_finger_mm=52, expect="enclosure", contacts=part,
+                     palm_centroid_mm=[3.0, 8.0], round_object=False)
+    assert "correction" not in out
+    # No finger touched: the object is further along (the search), hand opened again.
+    out, _ = cb.work(extensions_mm=ext, inter_finger_mm=52, expect="enclosure",
+                     contacts={"palm": False, "e1": False, "e2": False, "e3": False})
+    assert out["correction"]["missed"] and out["correction"]["advance_mm"] == 30.0 and not out["correction"]["keep_closed"]
+    # PMv's efference copy says the palm could not be brought to the object: no palm expected.
+    out, _ = cb.work(extensions_mm=ext, inter_finger_mm=52, expect="enclosure", contacts=dict(full, palm=False),
+                     palm_gap_mm=20.0, expect_palm=False)
+    assert "correction" not in out and out["comparison"]["missing"] == []
+
+
+def test_power_program_opens_fully_stops_on_the_palm_and_presses_only_wide_objects():
+    from fri_app.modules.pmv import ReachModel, build_program, corrected
+
+    reach = ReachModel(pad_depth_mm=100.0, via_clearance_mm=60.0, safety_margin_mm=20.0)
+    chosen = {"grip": "palm", "approach": "side", "approach_dir": [1.0, 0.0, 0.0], "opposition_dir": [0.0, 1.0, 0.0],
+              "grasp_point_mm": [700.0, 0.0, 60.0], "width_mm": 60.0, "spread_rad": 0.0}
+    prog = build_program(chosen, {"size_mm": [60.0, 60.0, 120.0], "yaw_deg": 0.0}, {}, reach)
+    steps = {s["op"]: s for s in prog["steps"]}
+    assert steps["open"]["flex_rad"] == reach.power_open_flex_rad and steps["close"]["wrap"]
+    # the cushion (20 mm) at the near face (30 mm before the centre), aiming 25 mm past it
+    np.testing.assert_allclose(prog["final_mm"], [700.0 - 30.0 - 20.0 + 25.0, 0.0, 60.0])
+    assert steps["approach"]["stop_on_palm_contact"] and steps["approach"]["press_mm"] == reach.power_press_mm
+    assert prog["expect_palm"]
+    narrow = build_program(dict(chosen, width_mm=40.0), {"size_mm": [40.0, 40.0, 120.0], "yaw_deg": 0.0}, {}, reach)
+    assert next(s for s in narrow["steps"] if s["op"] == "approach")["press_mm"] == 0.0
+    # From above onto a 50 mm high box the fingertips must clear the table: the palm stays above
+    # the top, and the program says so.
+    above = dict(chosen, approach="above", approach_dir=[0.0, 0.0, -1.0], grasp_point_mm=[700.0, 0.0, 25.0])
+    low = build_program(above, {"size_mm": [100.0, 50.0, 50.0], "yaw_deg": 0.0}, {}, reach)
+    assert low["final_mm"][2] == pytest.approx(reach.open_tip_depth_mm + reach.tip_clearance_mm)
+    assert not low["expect_palm"]
+    # Palm short: re-approach 12 mm with the fingers closed (no opening), then close again.
+    again = corrected(prog, 0.0, 0.0, reach, advance_mm=12.0, keep_closed=True)
+    assert [s["op"] for s in again["steps"]] == ["readvance", "close"] and again["steps"][0]["advance_mm"] == 12.0
+    # Off centre: open, straight back out, shift, approach to the palm again.
+    shifted = corrected(prog, 0.0, 8.0, reach)
+    assert [s["op"] for s in shifted["steps"]] == ["open", "retreat", "move", "approach", "close"]
+
+
+def test_palm_gap_from_where_the_proximal_links_feel_the_object():
+    from fri_app.trial import _palm_gap_mm
+
+    # Row 3.5 of 8 (from the distal end) on a link of skin 5–70 mm from the root: 70 − 4/8·65 =
+    # 37.5 mm along the link; flexion 0.2 rad: 37.5·cos 0.2 = 36.75 mm ahead of the palm face;
+    # less the 20 mm cushion: 16.75 mm.
+    si = {"pads": {"f1_prox": {"contact": True, "centroid": [3.5, 1.0]}, "f2_prox": {"contact": False}}}
+    gap = _palm_gap_mm(si, {"finger_flexion_rad": {"e1": 0.2, "e2": 0.0, "e3": 0.0}})
+    assert gap == pytest.approx(37.5 * math.cos(0.2) - 20.0)
+    assert _palm_gap_mm({"pads": {}}, {"finger_flexion_rad": {}}) is None

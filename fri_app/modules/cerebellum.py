@@ -87,9 +87,11 @@ class Cerebellum(Module):
     def work(self, *, extensions_mm: Mapping[str, float], inter_finger_mm: float,
              expect: str = "equal_extensions", contacts: Mapping[str, bool] | None = None,
              palm_centroid_mm: Any = None, palm_gap_mm: float | None = None, round_object: bool = False,
+             expect_palm: bool = True,
              t_s: float | None = None) -> tuple[dict[str, Any], ActivationRecord]:
         if expect == "enclosure":
-            return self._enclosure(contacts or {}, palm_centroid_mm if round_object else None, palm_gap_mm, t_s)
+            return self._enclosure(contacts or {}, palm_centroid_mm if round_object else None, palm_gap_mm, t_s,
+                                   expect_palm)
         corr = correction(extensions_mm, inter_finger_mm)
         if contacts is not None and not any(contacts.get(f) for f in ("e1", "e2", "e3")):
             # The forward model expected touch and none came: every finger closed on air, so
@@ -107,7 +109,7 @@ class Cerebellum(Module):
                                     z_mm=round(corr["z_mm"], 4), needed=corr["needed"])
 
     def _enclosure(self, contacts: Mapping[str, bool], palm_centroid_mm: Any, palm_gap_mm: float | None,
-                   t_s: float | None) -> tuple[dict[str, Any], ActivationRecord]:
+                   t_s: float | None, expect_palm: bool = True) -> tuple[dict[str, Any], ActivationRecord]:
         """A power grip's forward model (§6.2.3): palm contact, every finger touching, the object
         centred in the palm. Violations give corrections analogous to (6.12)/(6.13):
 
@@ -117,10 +119,17 @@ class Cerebellum(Module):
         * palm contact off centre: shift the hand along the opposition axis by the centre of
           pressure's offset (hand y, mm), if over ``PALM_OFFSET_THRESHOLD_MM`` — for a round object only
           (``round_object``: it touches the palm along its own centre line; a box at a slant
-          touches with an edge that need not be its centre, so its offset predicts nothing);
+          touches with an edge that need not be its centre, so its offset predicts nothing) and
+          only while the enclosure is incomplete (a finger found nothing): palm and three fingers
+          round an off-centre object hold it, and letting go of a round object to re-grasp it
+          sets it rolling;
         * no finger touching at all: the object is further along (the ``missed`` search).
+
+        ``expect_palm`` (PMv's efference copy): False when the program could not bring the palm to
+        the object (from above, the fingertips must clear the table): then only the fingers are
+        expected and a missing palm is no error.
         """
-        expected = ("palm", "e1", "e2", "e3")
+        expected = ("palm", "e1", "e2", "e3") if expect_palm else ("e1", "e2", "e3")
         missing = [k for k in expected if not contacts.get(k)]
         fingers_touching = [f for f in ("e1", "e2", "e3") if contacts.get(f)]
         shift = [0.0, 0.0]
@@ -130,13 +139,13 @@ class Cerebellum(Module):
         if not fingers_touching:
             advance, reasons = SEARCH_ADVANCE_MM, ["no finger touched"]
             gap_err = SEARCH_ADVANCE_MM / PALM_GAP_THRESHOLD_MM
-        elif not contacts.get("palm"):
+        elif expect_palm and not contacts.get("palm"):
             gap = PALM_SEARCH_MM if palm_gap_mm is None or not math.isfinite(float(palm_gap_mm)) else float(palm_gap_mm)
             gap = min(max(gap, 0.0), PALM_GAP_MAX_MM)
             gap_err = gap / PALM_GAP_THRESHOLD_MM
             if gap > PALM_GAP_THRESHOLD_MM:
                 advance, reasons = gap, ["palm short of the object"]
-        elif palm_centroid_mm is not None:
+        elif palm_centroid_mm is not None and len(fingers_touching) < 3:
             # Along the opposition axis (hand y) only: across it (hand x) lies the object's own
             # length (a standing cylinder's axis in a side grasp) or the table below the palm.
             y = float(palm_centroid_mm[1])

@@ -62,6 +62,12 @@ class M1(Module):
             elif op == "move":
                 reports.append({"op": op, **motor.move_hand_to(list(step["palm_mm"]), np.asarray(step["rotation"]),
                                                                speed_mm_s=float(step["speed_mm_s"]))})
+            elif op == "retreat":
+                if where is None:
+                    raise ValueError("M1: a retreat needs the hand's position (where)")
+                rot = np.asarray(step["rotation"], dtype=float)
+                back = np.asarray(where(), dtype=float) - rot[:, 2] * float(step["mm"])
+                reports.append({"op": op, **motor.approach(list(back), rot, speed_mm_s=float(step["speed_mm_s"]))})
             elif op == "readvance":
                 # the palm re-approaches with the fingers still round the object, until it feels it
                 reports.append({"op": op, **self._readvance(motor, step, where)})
@@ -98,7 +104,8 @@ class M1(Module):
             slow_from = float(step.get("slow_from_mm", GUARD_MM))
             motor.approach(list(target - approach * slow_from), rot, speed_mm_s=speed)
             slow = float(step.get("slow_mm_s", speed))
-            report = motor.approach(list(target), rot, speed_mm_s=slow, stop_on_palm_contact=True)
+            report = motor.approach(list(target), rot, speed_mm_s=slow, stop_on_palm_contact=True,
+                                    palm_threshold_n=float(step.get("palm_threshold_n", 0.5)))
             press = float(step.get("press_mm", 0.0))
             if report.get("palm_contact") and press > 0 and "position_mm" in report:
                 # press the palm on: the hand stays firm against the object while the fingers wrap

@@ -55,7 +55,9 @@ class ReachModel:
     power_open_flex_rad: float = -0.8
     power_open_tip_depth_mm: float = 82.0  # palm face → fingertips with the hand fully open
     power_slow_mm_s: float = 60.0  # the last part of a power approach, so the object is not shoved
-    power_press_mm: float = 4.0  # after the palm's first touch, press on by this much
+    power_press_mm: float = 4.0  # after the palm's first touch, press on by this much (wide objects)
+    finger_gap_mm: float = 46.0  # between the proximal links' surfaces at the finger roots
+    palm_touch_n: float = 0.15  # the palm array's first touch (light: a tall thin object tips early)
 
 
 def hand_rotation(approach_dir: Any, opposition_dir: Any) -> np.ndarray:
@@ -102,13 +104,22 @@ def build_program(
     size = estimate["size_mm"]
     half_depth = 0.5 * extent_along(approach, float(estimate.get("yaw_deg") or 0.0), size)
     power = chosen["grip"] == "palm"
+    expect_palm = power
+    open_flex = reach.power_open_flex_rad
     if power:
         # Power: the palm's cushion to the object's near face, aiming past it (the approach stops
-        # when the palm array feels the object) — from above, no lower than the fully opened
-        # fingertips allow above the table.
+        # when the palm array feels the object), the hand fully open. From above the closing
+        # fingers sweep down to their straight length: the palm stays high enough for the
+        # fingertips to clear the table (the hand opened as usual), and when that is above the
+        # object's top the program does not bring the palm to it (the forward model is told).
         final = point - approach * (half_depth + reach.cushion_mm - reach.power_overshoot_mm)
         if approach[2] < -0.5:
-            final[2] = max(final[2], reach.table_z_mm + reach.power_open_tip_depth_mm + reach.tip_clearance_mm)
+            open_flex = None
+            lowest = reach.table_z_mm + reach.open_tip_depth_mm + reach.tip_clearance_mm
+            contact_z = float(point[2]) + half_depth + reach.cushion_mm
+            if lowest > contact_z:
+                expect_palm = False
+            final[2] = max(final[2], lowest)
     else:
         # Pad/tripod: the fingertip pads level with the grasp point (centre of mass).
         final = point - approach * reach.pad_depth_mm
@@ -117,10 +128,13 @@ def build_program(
     approach_step = {"op": "approach", "palm_mm": final, "rotation": rot, "speed_mm_s": reach.approach_speed_mm_s * speed,
                      "stop_on_palm_contact": power}
     if power:
+        # An object wider than the gap between the finger roots is squeezed outwards by the
+        # closing proximal links: the palm presses on; a narrower one is pulled in by them.
+        wide = float(chosen["width_mm"]) >= reach.finger_gap_mm
         approach_step.update(slow_mm_s=reach.power_slow_mm_s * speed, slow_from_mm=reach.power_overshoot_mm + 30.0,
-                             press_mm=reach.power_press_mm)
+                             press_mm=reach.power_press_mm if wide else 0.0, palm_threshold_n=reach.palm_touch_n)
     steps = [
-        {"op": "open", "opening_mm": opening_mm} | ({"flex_rad": reach.power_open_flex_rad} if power else {}),
+        {"op": "open", "opening_mm": opening_mm} | ({"flex_rad": open_flex} if power and open_flex is not None else {}),
         {"op": "spread", "theta_rad": float(chosen.get("spread_rad", 0.0))},
         {"op": "move", "palm_mm": via, "rotation": rot, "speed_mm_s": reach.transport_speed_mm_s * speed},
         approach_step,
@@ -136,6 +150,8 @@ def build_program(
         "steps": steps,
         "initial_force_n": float(style.get("initial_force_n", 2.0)),
         "lift_mm": reach.lift_mm,
+        "expect_palm": expect_palm,  # the efference copy the cerebellum's power forward model reads
+        "open_flex_rad": open_flex if power else None,
     }
 
 
@@ -174,10 +190,15 @@ def corrected(program: Mapping[str, Any], alpha_deg: float, z_mm: float, reach: 
     approach_step = {"op": "approach", "palm_mm": final, "rotation": new_rot, "speed_mm_s": reach.approach_speed_mm_s,
                      "stop_on_palm_contact": power}
     if power:
+        first = next((st for st in program["steps"] if st["op"] == "approach"), {})
         approach_step.update(slow_mm_s=reach.power_slow_mm_s, slow_from_mm=reach.power_overshoot_mm + 30.0,
-                             press_mm=reach.power_press_mm)
+                             press_mm=float(first.get("press_mm", reach.power_press_mm)),
+                             palm_threshold_n=reach.palm_touch_n)
     steps = [
-        {"op": "open", "opening_mm": None} | ({"flex_rad": reach.power_open_flex_rad} if power else {}),
+        {"op": "open", "opening_mm": None} | ({"flex_rad": program["open_flex_rad"]} if program.get("open_flex_rad") else {}),
+        # a power grip's hand is deep round the object: first straight back out along the approach
+        *([{"op": "retreat", "mm": reach.power_overshoot_mm + 30.0, "rotation": rot,
+            "speed_mm_s": reach.approach_speed_mm_s}] if power else []),
         {"op": "move", "palm_mm": back, "rotation": new_rot, "speed_mm_s": reach.approach_speed_mm_s},
         approach_step,
         {"op": "close", "force_threshold_n": reach.close_force_n} | ({"wrap": True} if power else {}),
