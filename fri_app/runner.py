@@ -91,8 +91,12 @@ def init_worker(live_queue) -> None:
 class FrameSender:
     """A ``trial.FRAME_SINKS`` sink: the running trial's newest sample onto the live queue.
 
-    At most ``fps`` frames a wall-clock second (the samples between are skipped); a full queue
-    drops the frame. It never raises and never blocks: the trial cannot tell it is there.
+    At most ``fps`` frames a wall-clock second; a full queue drops the frame. It never raises and
+    never blocks: the trial cannot tell it is there. The recorder builds a frame (every area's
+    level, every geom's pose: ~0.2 ms) for each sample while any sink is listed, so once
+    :meth:`attach`-ed the sender is listed only when a frame is due: a small thread lists it,
+    takes it off again once it got its frame, and waits ``1/fps`` s before listing it again. The
+    samples in between cost the trial nothing.
     """
 
     def __init__(self, live_queue, run_id: str, index: int, fps: float = LIVE_FPS) -> None:
@@ -103,6 +107,11 @@ class FrameSender:
         self.last_s = -float("inf")
         self.sent = 0
         self.dropped = 0
+        self._sinks: list | None = None
+        self._got = threading.Event()
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._gate: threading.Thread | None = None
 
     def started(self) -> None:
         """Say the trial has started (``t_s`` None: no sample yet; building the scene comes first)."""
@@ -115,6 +124,7 @@ class FrameSender:
         self.last_s = now
         self._put({"run_id": self.run_id, "index": self.index, "t_s": frame["t_s"],
                    "areas": frame["areas"], "geoms": frame["geoms"]})
+        self._got.set()
 
     def _put(self, msg: dict) -> None:
         try:
@@ -122,6 +132,43 @@ class FrameSender:
             self.sent += 1
         except Exception:  # noqa: BLE001 — queue.Full, a closed queue: the frame is dropped
             self.dropped += 1
+
+    # -- listed only when a frame is due --
+    def attach(self, sinks: list) -> None:
+        self._sinks = sinks
+        self._gate = threading.Thread(target=self._run_gate, name="fri-live-gate", daemon=True)
+        self._gate.start()
+
+    def _list(self, on: bool) -> bool:
+        with self._lock:
+            if on and self._stop.is_set():
+                return False
+            try:
+                if on and self not in self._sinks:
+                    self._sinks.append(self)
+                elif not on and self in self._sinks:
+                    self._sinks.remove(self)
+            except ValueError:
+                pass
+            return True
+
+    def _run_gate(self) -> None:
+        while not self._stop.is_set():
+            self._got.clear()
+            if not self._list(True):
+                return
+            while not self._got.wait(0.1):
+                if self._stop.is_set():
+                    return
+            self._list(False)
+            self._stop.wait(self.min_dt_s)
+
+    def detach(self) -> None:
+        self._stop.set()
+        self._got.set()
+        self._list(False)
+        if self._gate is not None:
+            self._gate.join(timeout=1.0)
 
 
 def execute_trial(inputs: dict, fn_path: str, live_tag: tuple[str, int] | None = None) -> dict:
@@ -132,15 +179,15 @@ def execute_trial(inputs: dict, fn_path: str, live_tag: tuple[str, int] | None =
     With ``live_tag = (run_id, index)`` in a worker that has a live queue, the trial's samples
     are streamed while it runs (:class:`FrameSender`); the result is the same either way.
     """
-    sink, sinks = None, None
+    sink = None
     try:
         module_name, _, func_name = fn_path.partition(":")
         fn = getattr(importlib.import_module(module_name), func_name)
         trial_mod = sys.modules.get("fri_app.trial")  # only trials that record through it stream
         if live_tag is not None and _LIVE_QUEUE is not None and trial_mod is not None:
-            sink, sinks = FrameSender(_LIVE_QUEUE, *live_tag), trial_mod.FRAME_SINKS
-            sinks.append(sink)
+            sink = FrameSender(_LIVE_QUEUE, *live_tag)
             sink.started()
+            sink.attach(trial_mod.FRAME_SINKS)
         if fn_path == DEFAULT_TRIAL_FN:
             from fri_app.trial import TrialInputs
 
@@ -155,8 +202,8 @@ def execute_trial(inputs: dict, fn_path: str, live_tag: tuple[str, int] | None =
         return {"ok": False, "error": f"{type(exc).__name__}: {exc}",
                 "traceback": traceback.format_exc(limit=8)}
     finally:
-        if sink is not None and sink in sinks:
-            sinks.remove(sink)
+        if sink is not None:
+            sink.detach()
 
 
 def warm_up(fn_path: str) -> str:
