@@ -8,8 +8,9 @@ does a client get?
    channel and with one (each worker's ``FrameSender`` in ``trial.FRAME_SINKS``), ABAB so load
    drift hits both; the pool is started and warmed (imports, one trial per worker) before the
    clock starts. Reports the trials'
-   wall time (the run's and each trial's), the frames the drain thread received, and whether
-   the digests agree (they must: frames are not results).
+   wall time (the run's and each trial's), the CPU the workers and the parent spent (less
+   sensitive to the shared machine's load than wall time), the frames the drain thread
+   received, and whether the digests agree (they must: frames are not results).
 2. A real `fri serve` (2 workers) running the same protocol while one SSE client reads
    ``/api/runs/{id}/live``: frames/s while trials run, how many of them show a running trial,
    and how often a running frame carries a new sample (distinct levels) per second.
@@ -57,10 +58,13 @@ def _one_run(live: bool, tpc: int, workers: int) -> dict:
     frames.clear()
     store = Store(Path(tempfile.mkdtemp(prefix="fri-bench-live-")))
     run_id = store.create_run(p, p["seed"], tpc, 2 * tpc)
+    pids = list(pool._processes)
     try:
+        cpu0, parent0 = _cpu_s(pids), time.process_time()
         t0 = time.perf_counter()
         assert execute_run(store, run_id, ex, DEFAULT_TRIAL_FN) == "done"
         wall = time.perf_counter() - t0
+        workers_cpu, parent_cpu = _cpu_s(pids) - cpu0, time.process_time() - parent0
     finally:
         ex.shutdown()
     rows = store.trial_rows(run_id)
@@ -69,11 +73,23 @@ def _one_run(live: bool, tpc: int, workers: int) -> dict:
     for t, index in frames:
         per_trial.setdefault(index, []).append(t)
     rates = [(len(ts) - 1) / (ts[-1] - ts[0]) for ts in per_trial.values() if len(ts) > 2 and ts[-1] > ts[0]]
-    return {"live": live, "run_wall_s": round(wall, 2), "trial_wall_s_sum": round(sum(walls), 2),
+    return {"live": live, "run_wall_s": round(wall, 2), "workers_cpu_s": round(workers_cpu, 2),
+            "parent_cpu_s": round(parent_cpu, 2), "trial_wall_s_sum": round(sum(walls), 2),
             "trial_wall_s_median": round(statistics.median(walls), 3),
             "frames_received": len(frames),
             "frames_per_s_per_trial_median": round(statistics.median(rates), 1) if rates else None,
             "digests": store.trial_digests(run_id)}
+
+
+def _cpu_s(pids: list[int]) -> float:
+    """User + system CPU seconds of these processes (all their threads: the queue's feeder too)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for pid in pids:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / tick
+    return total
 
 
 def bench_runner(tpc: int, workers: int, pairs: int) -> dict:
@@ -97,7 +113,9 @@ def bench_runner(tpc: int, workers: int, pairs: int) -> dict:
             "trial_wall_s_median": {"without": med(off, "trial_wall_s_median"),
                                     "with": med(on, "trial_wall_s_median")},
             "trial_wall_s_sum_median": {"without": med(off, "trial_wall_s_sum"),
-                                        "with": med(on, "trial_wall_s_sum")}}
+                                        "with": med(on, "trial_wall_s_sum")},
+            "workers_cpu_s_median": {"without": med(off, "workers_cpu_s"), "with": med(on, "workers_cpu_s")},
+            "parent_cpu_s_median": {"without": med(off, "parent_cpu_s"), "with": med(on, "parent_cpu_s")}}
 
 
 def _free_port() -> int:
