@@ -134,6 +134,13 @@ def main() -> int:
     text += (f"\nSequential timing in one process (one core, warm), {tm['trials']} unperturbed trials: median wall "
              f"{tm['wall_median_s']:.2f} s (min {tm['wall_min_s']:.2f} s), median CPU {tm['cpu_median_s']:.2f} s "
              "(machine load from other jobs at the same time inflates the wall figure).\n")
+    power = args.out / "motor_power.md"
+    if power.exists() and "## Summary" in power.read_text():
+        # the power grips are measured by `--power` (their own run): its summary, linked
+        summary_lines = power.read_text().split("## Summary", 1)[1].strip()
+        stamp = next((ln for ln in power.read_text().splitlines() if ln.startswith("Command:")), "")
+        text += ("\n## 7. Power grips: palm contact and wrapping ([motor_power.md](motor_power.md))\n\n"
+                 f"{stamp}\n\n{summary_lines}\n")
     text += f"\nTotal benchmark wall time: {time.perf_counter() - t0:.0f} s.\n"
     (args.out / "motor.md").write_text(text.replace("](motor_noise.png)", "](motor_noise.png)"))
     for name in ("motor_noise.png", "motor_results.json"):
