@@ -3,6 +3,7 @@ does a client get?
 
     .venv/bin/python bench/bench_live.py --json                 # both parts (~3-4 min)
     .venv/bin/python bench/bench_live.py --skip-server --tpc 4  # only the with/without runs
+    .venv/bin/python bench/bench_live.py --in-process 10 --skip-runner --skip-server  # one process
 
 1. The runner: the same precision-vs-power trials on a 2-worker pool, alternately without a live
    channel and with one (each worker's ``FrameSender`` in ``trial.FRAME_SINKS``), ABAB so load
@@ -11,6 +12,8 @@ does a client get?
    wall time (the run's and each trial's), the CPU the workers and the parent spent (less
    sensitive to the shared machine's load than wall time), the frames the drain thread
    received, and whether the digests agree (they must: frames are not results).
+   ``--in-process N``: the same comparison for one trial in one process, N pairs, so neither
+   the pool's scheduling nor which core a worker got blurs the CPU figure.
 2. A real `fri serve` (2 workers) running the same protocol while one SSE client reads
    ``/api/runs/{id}/live``: frames/s while trials run, how many of them show a running trial,
    and how often a running frame carries a new sample (distinct levels) per second.
@@ -118,6 +121,51 @@ def bench_runner(tpc: int, workers: int, pairs: int) -> dict:
             "parent_cpu_s_median": {"without": med(off, "parent_cpu_s"), "with": med(on, "parent_cpu_s")}}
 
 
+def bench_in_process(reps: int) -> dict:
+    """The same trial run ``reps`` times without and with an attached ``FrameSender`` (its queue
+    drained by a thread of this process), alternating, in one process: CPU and wall per trial."""
+    import multiprocessing as mp
+
+    from fri_app import trial
+    from fri_app.runner import FrameSender
+
+    q = mp.get_context("spawn").Queue(64)
+    stop = threading.Event()
+
+    def drain():
+        while not stop.is_set():
+            try:
+                q.get(timeout=0.2)
+            except Exception:  # noqa: BLE001 — Empty, or the queue closed at exit
+                pass
+
+    threading.Thread(target=drain, daemon=True).start()
+    inp = trial.TrialInputs(object="box:60x60x120", distance_mm=600, slant_deg=30, view_deg=30,
+                            task="precision", seed=1)
+    trial.run_trial(inp, record_dt_s=0.05)  # warm: renderer, model
+    cpu: dict[str, list[float]] = {"without": [], "with": []}
+    wall: dict[str, list[float]] = {"without": [], "with": []}
+    sent = []
+    for _ in range(reps):
+        for mode in ("without", "with"):
+            sender = FrameSender(q, "bench", 0) if mode == "with" else None
+            if sender:
+                sender.started()
+                sender.attach(trial.FRAME_SINKS)
+            c0, w0 = time.process_time(), time.perf_counter()
+            trial.run_trial(inp, record_dt_s=0.05)
+            cpu[mode].append(time.process_time() - c0)
+            wall[mode].append(time.perf_counter() - w0)
+            if sender:
+                sender.detach()
+                sent.append(sender.sent)
+    stop.set()
+    return {"reps": reps, "frames_sent_per_trial": sent,
+            "cpu_s_median": {m: round(statistics.median(v), 4) for m, v in cpu.items()},
+            "wall_s_median": {m: round(statistics.median(v), 4) for m, v in wall.items()},
+            "cpu_s": {m: [round(x, 3) for x in v] for m, v in cpu.items()}}
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -180,10 +228,14 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=2, help="without/with pairs of runner runs")
     ap.add_argument("--skip-runner", action="store_true")
     ap.add_argument("--skip-server", action="store_true")
+    ap.add_argument("--in-process", type=int, default=0, metavar="N",
+                    help="also N without/with pairs of one trial in this process (CPU per trial)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     out: dict = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                  "load_before": os.getloadavg()}
+    if args.in_process:
+        out["in_process"] = bench_in_process(args.in_process)
     if not args.skip_runner:
         out["runner"] = bench_runner(args.tpc, args.workers, args.pairs)
     if not args.skip_server:
