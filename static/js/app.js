@@ -171,6 +171,7 @@ async function openRun(id) {
 const isActive = (status) => status === "queued" || status === "running";
 
 function follow(id) {
+  mri.live = true;
   state.live = new LiveStream(id, {
     onFrame: (frame) => onLiveFrame(frame),
     onEnd: () => poll(),
@@ -181,6 +182,8 @@ function follow(id) {
 }
 
 function stopFollowing() {
+  mri.live = false;
+  mri.liveLevels = null;
   if (state.live) state.live.stop();
   state.live = null;
   clearInterval(state.pollTimer);

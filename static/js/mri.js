@@ -50,6 +50,7 @@ export class MriPanel {
     this.packs = new Map(); // "x,y,z|convention" -> PlanePack (or its promise)
     this.series = new Map(); // "run|trial" -> {t_s, areas, peak} (or its promise)
     this.liveLevels = null; // {trial, t, levels} of the newest live frame
+    this.live = false;      // following a run: trial frames come from the stream only
     this.onMapChanged = null;
     mapSelect.addEventListener("change", () => { this.fitThreshold(); this.onMapChanged?.(this.map()); this.refresh(); });
     convention.addEventListener("change", () => this.refresh());
@@ -144,7 +145,7 @@ export class MriPanel {
     const changed = trial !== this.trial || t !== this.trialT;
     this.trial = trial;
     this.trialT = t;
-    this.liveLevels = null;
+    if (!this.live) this.liveLevels = null;
     if (changed && this.map() === "trial") this.refreshLatest();
   }
 
@@ -241,9 +242,12 @@ export class MriPanel {
     return { levels, t: ts[k] };
   }
 
+  // While a run is followed, trial frames come from the stream (a running trial has no stored
+  // series yet); otherwise from the stored series of the chosen trial.
   async paintTrial() {
-    const trial = this.trial ?? 0;
-    const live = this.liveLevels && this.liveLevels.trial === trial ? this.liveLevels : null;
+    const live = this.live ? this.liveLevels : null;
+    if (this.live && !live) return;
+    const trial = live ? live.trial : (this.trial ?? 0);
     let levels, t, vmax;
     if (live) {
       ({ levels, t } = live);
