@@ -214,11 +214,14 @@ async function poll() {
 function onLiveFrame(frame) {
   if (frame.progress !== undefined && frame.progress !== null) setProgress(frame.progress);
   if (frame.status) setBadge(frame.status);
-  // The live frame replays the latest finished trial at simulated speed: the MRI panel and the
-  // robot follow the same trial and time.
+  // The live frame is the running trial's newest sample (or, between trials, a replay of the last
+  // finished one): the MRI panel and the robot follow the same trial and time.
   if (frame.trial && frame.t_s !== null && frame.t_s !== undefined) {
     const index = frame.trial.index;
-    $("live-note").textContent = `live: trial #${index} (${frame.trial.condition}) at t = ${Number(frame.t_s).toFixed(2)} s`;
+    const running = (frame.running ?? []).map((r) => `#${r.index}`).join(", ");
+    const what = frame.source === "running" ? "running now" : "replaying the last finished trial";
+    $("live-note").textContent = `live: trial #${index} (${frame.trial.condition}) at t = ${Number(frame.t_s).toFixed(2)} s, ${what}` +
+      (running ? ` · in the workers: ${running}` : "");
     if (frame.levels && Object.keys(frame.levels).length) mri.showLevels(index, Number(frame.t_s), frame.levels);
     else mri.setTrialTime(index, Number(frame.t_s));
     if ($("scene-follow").checked) scene.follow(index, Number(frame.t_s));
