@@ -571,10 +571,15 @@ class _PreparedMaps:
         self._jobs: queue.Queue = queue.Queue()
         self._scheduled: OrderedDict[tuple, None] = OrderedDict()
         self._worker: threading.Thread | None = None
+        # (store, run, scan time) -> the BOLD scan's 1 mm extremes (tiny: a scan is then
+        # prepared in ~3 ms, bold_at and the weights; its coarse data only while drawn)
+        self.scan_extremes: OrderedDict[tuple, Any] = OrderedDict()
 
-    def get(self, key: tuple, load, planes: bool = False, background: bool = False):
-        """The prepared map of ``load()`` (a Nifti1Image); ``background``: None instead of
-        preparing one that does not fit in what is left of the budget."""
+    def get(self, key: tuple, load, planes: bool = False, background: bool = False,
+            extremes=None):
+        """The prepared map of ``load()`` (a Nifti1Image; ``extremes`` its extremes if known);
+        ``background``: None instead of preparing one that does not fit in what is left of
+        the budget."""
         from fri_app.brain_atlas import render
 
         with self._lock:
@@ -590,7 +595,7 @@ class _PreparedMaps:
                     if background and self.used + _map_bytes() > self.budget:
                         return None
                 with self._slots:
-                    prepared = render.prepare(load(), planes=planes)
+                    prepared = render.prepare(load(), planes=planes, extremes=extremes)
                 with self._lock:
                     self._items[key] = prepared
                     self.used += prepared.nbytes
@@ -610,6 +615,8 @@ class _PreparedMaps:
             if images is not None:
                 for key in [k for k in self._items if k[:2] == run_key]:
                     self.used -= self._items.pop(key).nbytes
+                for key in [k for k in self.scan_extremes if k[:2] == run_key]:
+                    del self.scan_extremes[key]
             elif run_key in self._scheduled:
                 return
             self._scheduled[run_key] = None
@@ -630,15 +637,39 @@ class _PreparedMaps:
             res = CACHE.peek(run_id)  # never analyse a run again just to prepare its maps
             if res is None:
                 continue
+            times = _list(_get(res, "frame_times_s"))
+            middle = float(times[len(times) // 2]) if times else None  # bold's default scan
             for name in [*sorted(_get(res, "maps") or {}), "bold"]:
                 img = images.pop(name, None)  # freed as soon as it is prepared
                 try:
-                    if _prepared_map(store, run_id, name, None, background=True,
+                    if _prepared_map(store, run_id, name, middle, background=True,
                                      image=img) is None:
                         break  # the budget is full: later requests prepare what they need
                 except Exception:  # noqa: BLE001 — the request for this map reports the error
                     continue
             images.clear()
+            for t_s in times:  # then every scan's extremes
+                try:
+                    self._scan_extremes(store, run_id, float(t_s), res)
+                except Exception:  # noqa: BLE001
+                    break
+
+    def _scan_extremes(self, store: Store, run_id: str, t_s: float, res=None):
+        """The extremes of the BOLD scan at ``t_s`` (a scan time), found once."""
+        from fri_app.brain_atlas import render
+
+        key = (str(store.path), run_id, t_s)
+        with self._lock:
+            if key in self.scan_extremes:
+                return self.scan_extremes[key]
+        res = res if res is not None else CACHE.get(store, run_id)
+        img = res.bold_at(t_s) if hasattr(res, "bold_at") else res["bold_at"](t_s)
+        ext = render.prepare(img, planes=True).ext
+        with self._lock:
+            self.scan_extremes[key] = ext
+            while len(self.scan_extremes) > 100_000:
+                self.scan_extremes.popitem(last=False)
+        return ext
 
     def clear(self) -> None:
         with self._lock:
@@ -662,13 +693,21 @@ _FRAME_TIMES: dict[tuple, list[float]] = {}
 
 def _prepared_map(store: Store, run_id: str, name: str, t_s, background: bool = False,
                   image=None):
-    """A map as ``render.Prepared`` (``t_s`` only for bold: one per scan); ``image``: the map
-    itself when the caller has it."""
-    t_s = t_s if name == "bold" else None
+    """A map as ``render.Prepared`` (``t_s`` only for bold: one per scan, the middle one when
+    not given); ``image``: the map itself when the caller has it."""
+    extremes = None
+    if name != "bold":
+        t_s = None
+    else:
+        if t_s is None:  # get_map's default scan, named by its time: one entry for both
+            times = _frame_times(store, run_id, store.get_run(run_id)["digest"])
+            t_s = float(times[len(times) // 2]) if times else None
+        with PREPARED._lock:
+            extremes = PREPARED.scan_extremes.get((str(store.path), run_id, t_s))
     return PREPARED.get((str(store.path), run_id, name, t_s),
                         (lambda: image) if image is not None else
                         (lambda: _get_map(store, run_id, name, t_s, keep=False)),
-                        planes=name == "bold", background=background)
+                        planes=name == "bold", background=background, extremes=extremes)
 
 
 def _render(store: Store, run_id: str, name: str, view: str, cut, t_s, threshold, convention,

@@ -163,8 +163,19 @@ def test_a_run_is_prepared_when_analysed_and_on_its_first_slice_request(analysed
     store, run_id = analysed
     names = results.stored_analysis(store, run_id)["maps"]
     assert "bold" in names and any(n.startswith("t:") for n in names)
-    # the analysis (finish_run above) had its maps, and bold at its default scan, prepared
+    # the analysis (finish_run above) had its maps, and bold at its default scan, prepared,
+    # and every scan's extremes found
     assert {k[2] for k in _wait_prepared(store, run_id, len(names))} == set(names)
+    times = results.stored_analysis(store, run_id)["frame_times_s"]
+    t0 = time.time()
+    while len([k for k in results.PREPARED.scan_extremes if k[1] == run_id]) < len(times):
+        assert time.time() - t0 < 60
+        time.sleep(0.05)
+    res = results.CACHE.get(store, run_id)
+    for t_s in times[::5]:
+        want = render.prepare(res.bold_at(t_s)).ext  # from the whole 1 mm volume
+        got = results.PREPARED.scan_extremes[(str(store.path), run_id, float(t_s))]
+        assert (got.i_min, got.i_max, got.lo, got.hi) == (want.i_min, want.i_max, want.lo, want.hi)
     # a server that forgot them prepares them all after the first slice request of the run
     results.PREPARED.clear()
     first = results.slice_png(store, run_id, names[-2], "axial", "20")

@@ -141,7 +141,7 @@ class _CoarsePlanes:
         self.shape = tuple(tpl.shape)
         self.clean = clean  # the volume had NaN/inf: paint them as 0, as _finite does
         self.nbytes = self.src.nbytes
-        self._axes = [self._weights(a) for a in range(3)]
+        self._axes, self._cells = _coarse_grid(self.src.shape, self.shape, self.m.tobytes())
 
     @staticmethod
     def usable(data: np.ndarray, affine: np.ndarray) -> bool:
@@ -150,18 +150,7 @@ class _CoarsePlanes:
         if data.ndim != 3 or (data.shape == tpl.shape and np.allclose(affine, tpl.affine)):
             return False
         m = np.linalg.inv(affine) @ tpl.affine
-        return bool(np.allclose(m[:3, :3], np.diag(np.diag(m[:3, :3]))))
-
-    def _weights(self, axis: int):
-        """template._upsample_axis's source indices, weights and inside mask along one axis."""
-        n_src, n_out = self.src.shape[axis], self.shape[axis]
-        s = self.m[axis, axis] * np.arange(n_out) + self.m[axis, 3]
-        inside = (s >= -1e-9) & (s <= n_src - 1 + 1e-9)
-        s = np.clip(s, 0, n_src - 1)
-        i0 = np.minimum(np.floor(s).astype(int), max(n_src - 2, 0))
-        w = (s - i0).astype(np.float32)
-        i1 = np.minimum(i0 + 1, n_src - 1)
-        return i0, i1, w, inside.astype(np.float32)
+        return bool(np.allclose(m[:3, :3], np.diag(np.diag(m[:3, :3]))) and np.all(np.diag(m)[:3] > 0))
 
     def block(self, sels) -> np.ndarray:
         """``to_template_grid(src)[np.ix_(*sels)]`` bit for bit (``sels``: three index arrays)
@@ -218,29 +207,22 @@ class _CoarsePlanes:
     def _extreme(self, sign: int) -> tuple[int, float] | None:
         src = self.src * np.float32(sign)  # negation is exact: min of src = -max of -src
         tol = 1e-5 * float(np.abs(src).max(initial=0.0)) + 1e-30  # >> the roundings (~1e-6)
-        members = []  # per axis: the cells used and, for each, its 1 mm voxels
-        for i0, _, _, inside in self._axes:
-            inner = np.nonzero(inside > 0)[0]
-            cells = np.unique(i0[inner])
-            members.append((cells, {int(c): inner[i0[inner] == c] for c in cells}))
-        if any(len(cells) == 0 for cells, _ in members):
+        members, outside = self._cells
+        if any(len(m[0]) == 0 for m in members):
             return None
-        outside = any(bool((inside == 0).any()) for _, _, _, inside in self._axes)
         # an upper bound of each cell's voxels: the interpolation is linear in each axis's
         # weight, so along each axis its largest value is at the cell's smallest or largest
         # weight; three such passes bound the trilinear value (float64, then ``tol``)
         ub = src.astype(np.float64)
-        for axis, ((cells, groups), (i0, i1, w, _)) in enumerate(zip(members, self._axes)):
+        for axis, (cells, _, lo_w, hi_w, up) in enumerate(members):
             shape = [1, 1, 1]
             shape[axis] = len(cells)
-            lo_w = np.array([w[groups[int(c)]].min() for c in cells], dtype=np.float64).reshape(shape)
-            hi_w = np.array([w[groups[int(c)]].max() for c in cells], dtype=np.float64).reshape(shape)
-            a = np.take(ub, cells, axis=axis)
-            b = np.take(ub, np.array([i1[groups[int(c)][0]] for c in cells]), axis=axis)
+            lo_w, hi_w = lo_w.reshape(shape), hi_w.reshape(shape)
+            a, b = np.take(ub, cells, axis=axis), np.take(ub, up, axis=axis)
             ub = np.maximum(a + (b - a) * lo_w, a + (b - a) * hi_w)
 
         def best_in(cell_idx) -> tuple[float, int]:
-            sels = [groups[int(cells[c])] for (cells, groups), c in zip(members, cell_idx)]
+            sels = [groups[int(c)] for (_, groups, _, _, _), c in zip(members, cell_idx)]
             vals = self.block(sels) * np.float32(sign)
             top = vals.max()
             o, p, q = (sels[a][ix] for a, ix in enumerate(np.nonzero(vals == top)))
@@ -267,6 +249,42 @@ class _CoarsePlanes:
         return flat, float(np.float32(top) * np.float32(sign))
 
 
+def _axis_weights(n_src: int, n_out: int, scale: float, offset: float):
+    """template._upsample_axis's source indices, weights and inside mask along one axis."""
+    s = scale * np.arange(n_out) + offset
+    inside = (s >= -1e-9) & (s <= n_src - 1 + 1e-9)
+    s = np.clip(s, 0, n_src - 1)
+    i0 = np.minimum(np.floor(s).astype(int), max(n_src - 2, 0))
+    w = (s - i0).astype(np.float32)
+    i1 = np.minimum(i0 + 1, n_src - 1)
+    return i0, i1, w, inside.astype(np.float32)
+
+
+@functools.lru_cache(maxsize=8)
+def _coarse_grid(src_shape: tuple, out_shape: tuple, m_bytes: bytes):
+    """Per axis of a coarse grid seen on the template: the weights, and the cells (1 mm voxels
+    inside, grouped by their first source index) with their smallest and largest weight and
+    their upper source index; whether any 1 mm voxel lies outside. The same for every scan of
+    a run: computed once."""
+    m = np.frombuffer(m_bytes, dtype=float).reshape(4, 4)
+    axes = [_axis_weights(src_shape[a], out_shape[a], m[a, a], m[a, 3]) for a in range(3)]
+    members = []
+    for i0, i1, w, inside in axes:
+        inner = np.nonzero(inside > 0)[0]
+        cells, starts = np.unique(i0[inner], return_index=True)  # i0 grows with the voxel
+        groups = {int(c): g for c, g in zip(cells, np.split(inner, starts[1:]))}
+        if len(cells):
+            lo_w = np.minimum.reduceat(w[inner], starts).astype(np.float64)
+            hi_w = np.maximum.reduceat(w[inner], starts).astype(np.float64)
+            up = i1[inner[starts]]
+        else:
+            lo_w = hi_w = np.zeros(0)
+            up = np.zeros(0, dtype=int)
+        members.append((cells, groups, lo_w, hi_w, up))
+    outside = any(bool((inside == 0).any()) for _, _, _, inside in axes)
+    return axes, (members, outside)
+
+
 @dataclass(frozen=True)
 class Prepared:
     """A map ready to draw: on the 1 mm template grid, NaN/inf as 0, with its extremes — what
@@ -285,14 +303,16 @@ class Prepared:
         return int(self.data.nbytes)
 
 
-def prepare(img, planes: bool = False) -> Prepared:
+def prepare(img, planes: bool = False, extremes: Extremes | None = None) -> Prepared:
     """The map of a NIfTI image on the template grid with its extremes (see :class:`Prepared`).
 
     Parameters
     ----------
     img : a 3-D Nifti1Image in MNI space (or a Prepared, returned as it is).
     planes : keep a coarse, axis-aligned map coarse and resample only the planes drawn (the
-        extremes still come from the whole 1 mm volume, made once and dropped).
+        extremes are still those of the whole 1 mm volume, see ``_CoarsePlanes.extremes``).
+    extremes : the map's extremes when already known (``prepare(img, planes=True).ext`` of the
+        same map, kept from before): trusted, not searched for again.
 
     Example
     -------
@@ -305,16 +325,16 @@ def prepare(img, planes: bool = False) -> Prepared:
         src = np.asanyarray(img.dataobj)
         src = src[..., 0] if src.ndim == 4 and src.shape[3] == 1 else src
         if _CoarsePlanes.usable(src, img.affine):
-            coarse = _CoarsePlanes(src, img.affine, clean=False)
-            ext = coarse.extremes()
-            if ext is not None:
-                return Prepared(coarse, ext)
-            fine = _map_on_template(img)  # the exact extremes from the whole volume
-            data, ext = _finite(fine)
-            return Prepared(_CoarsePlanes(src, img.affine, clean=data is not fine), ext)
+            # NaN/inf in the scan: the planes are cleaned as _finite cleans the volume (a no-op
+            # where the volume has none)
+            coarse = _CoarsePlanes(src, img.affine, clean=not bool(np.isfinite(src).all()))
+            ext = extremes or coarse.extremes()
+            if ext is None:  # the exact extremes from the whole volume
+                ext = _finite(_map_on_template(img))[1]
+            return Prepared(coarse, ext)
     fine = np.ascontiguousarray(_map_on_template(img))  # argmax of a Fortran-ordered map copies it
     data, ext = _finite(fine)
-    return Prepared(data, ext)
+    return Prepared(data, extremes or ext)
 
 
 def _prepared(img) -> tuple[Any, Extremes]:
