@@ -264,6 +264,7 @@ def summarise(run: dict, rows: list[dict], data: dict | None) -> dict:
             "success_rate": _rate([o.get("success") for o in outs]),
             "recognition_rate": _rate([_recognised(o) for o in outs]),
             "corrections_mean": _mean([o.get("corrections") for o in outs]),
+            "clean_grasp_rate": _rate([_clean_grasp(o) for o in outs]),
             "class_confidence_mean": _mean([o.get("class_confidence") for o in outs]),
             "identity_rate": _rate([o.get("identity") is not None for o in outs]),
             "mean_activation": _mean_activation(outs),
@@ -279,6 +280,14 @@ def summarise(run: dict, rows: list[dict], data: dict | None) -> dict:
         "conditions": conditions, "contrasts": contrasts, "findings": findings,
         "reproduced": sum(1 for f in findings if f["reproduced"]), "expected": len(findings),
     }
+
+
+def _clean_grasp(o: dict):
+    """Lifted at the first closure, without a tactile correction (not "clumsily", §7.3.5); None
+    for trials that did not try to grasp."""
+    if o.get("success") is None:
+        return None
+    return bool(o["success"]) and not o.get("corrections")
 
 
 def _recognised(o: dict):
@@ -347,6 +356,7 @@ def evaluate_finding(f: dict, by_cond: dict[str, list[dict]], stats: dict) -> di
         metric, hi, lo = f["metric"], f["greater"], f["lesser"]
         getters = {"success_rate": lambda o: o.get("success"), "recognition_rate": _recognised,
                    "corrections_mean": lambda o: o.get("corrections"),
+                   "clean_grasp_rate": _clean_grasp,
                    "class_confidence_mean": lambda o: o.get("class_confidence"),
                    "identity_rate": lambda o: o.get("identity") is not None}
         get = getters[metric]
