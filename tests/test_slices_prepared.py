@@ -42,10 +42,19 @@ def _same_pngs(img, prepared) -> None:
 def test_prepared_1mm_map_draws_the_same_bytes():
     img = paint.activation_map({"AIP_L": 0.9, "V1_R": 0.4, "PMv_L": 0.6})
     prepared = render.prepare(img)
-    assert isinstance(prepared.data, np.ndarray) and prepared.data.flags["C_CONTIGUOUS"]
-    assert prepared.nbytes == 4 * int(np.prod(template.load_template().shape))
+    full = np.asarray(img.dataobj, dtype=np.float32)
+    assert prepared.nbytes < 0.3 * full.nbytes  # only the box around the painted areas
+    assert np.array_equal(prepared.data.volume(), full)
     assert render.prepare(prepared) is prepared
     _same_pngs(img, prepared)
+    # cuts outside the box, and a map with nothing painted
+    for kw in (dict(view="axial", cut_mm=-70.0), dict(view="sagittal", cut_mm=90.0)):
+        assert render.slice_png(prepared, **kw) == render.slice_png(img, **kw)
+    empty = template.make_image(np.zeros_like(full), img.affine)
+    _same_pngs(empty, render.prepare(empty))
+    # a map that fills the volume is kept whole
+    dense = template.make_image(np.random.default_rng(0).normal(size=full.shape).astype(np.float32), img.affine)
+    assert isinstance(render.prepare(dense).data, np.ndarray)
 
 
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
@@ -109,13 +118,13 @@ def test_coarse_extremes_are_those_of_the_1mm_volume(voxel_mm):
 
 
 def test_prepared_1mm_map_with_nan_and_planes_flag():
-    """planes=True on a map already on the template grid keeps the whole (cleaned) volume."""
+    """planes=True on a map already on the template grid keeps it on that grid, cleaned."""
     img = paint.activation_map({"AIP_L": 0.9})
     data = np.asarray(img.dataobj, dtype=np.float32).copy()
     data[50, 60, 70] = np.nan
     img = template.make_image(data, img.affine)
     prepared = render.prepare(img, planes=True)
-    assert isinstance(prepared.data, np.ndarray) and np.isfinite(prepared.data).all()
+    assert np.isfinite(prepared.data.volume()).all() and prepared.data.volume()[50, 60, 70] == 0
     _same_pngs(img, prepared)
 
 
@@ -209,19 +218,21 @@ def test_bad_requests_stay_typed_errors_and_leave_no_lock(analysed):
 
 def test_the_budget_bounds_the_memory_and_the_background(analysed):
     store, run_id = analysed
-    one = results._map_bytes()
-    cache = results._PreparedMaps(budget_bytes=int(2.5 * one))
     names = [n for n in results.stored_analysis(store, run_id)["maps"] if n != "bold"]
     assert len(names) >= 3
     load = {n: (lambda n=n: results._get_map(store, run_id, n, None, keep=False)) for n in names}
+    size = [render.prepare(load[n]()).nbytes for n in names[:3]]
+    cache = results._PreparedMaps(budget_bytes=sum(size) - 1)
     for n in names[:2]:
         assert cache.get(("k", n), load[n]) is not None
-    assert cache.get(("k", names[2]), load[names[2]], background=True) is None  # would evict
-    assert cache.used == 2 * one
+    assert cache.used == size[0] + size[1]
+    # the background never evicts (it counts a whole 1 mm map for the one it would add)
+    assert cache.get(("k", names[2]), load[names[2]], background=True) is None
     got = cache.get(("k", names[2]), load[names[2]])  # a request evicts the least recent
-    assert got.nbytes == one and cache.used == 2 * one and ("k", names[0]) not in cache._items
+    assert got.nbytes == size[2] and cache.used == size[1] + size[2]
+    assert ("k", names[0]) not in cache._items and cache.used <= cache.budget
     # concurrent requests for one map prepare it once
-    cache = results._PreparedMaps(budget_bytes=4 * one)
+    cache = results._PreparedMaps(budget_bytes=4 * results._map_bytes())
     calls, out = [], []
 
     def loader():

@@ -249,6 +249,48 @@ class _CoarsePlanes:
         return flat, float(np.float32(top) * np.float32(sign))
 
 
+class _Boxed:
+    """A 1 mm map kept as the box around its non-zero voxels (everything outside is 0): an
+    activation map is ~13 % of the volume, a t or z map (the brain) about half. Planes as
+    :class:`_CoarsePlanes` gives them, with the same values as the volume's."""
+
+    def __init__(self, data: np.ndarray, lo: list[int], hi: list[int]) -> None:
+        self.shape = tuple(data.shape)
+        self.lo, self.hi = lo, hi
+        self.box = np.ascontiguousarray(data[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]])
+        self.nbytes = self.box.nbytes
+
+    @staticmethod
+    def bounds(data: np.ndarray) -> tuple[list[int], list[int]]:
+        nonzero = data != 0
+        lo, hi = [], []
+        for axis in range(3):
+            idx = np.flatnonzero(nonzero.any(axis=tuple(a for a in range(3) if a != axis)))
+            lo.append(int(idx[0]) if idx.size else 0)
+            hi.append(int(idx[-1]) + 1 if idx.size else 0)
+        return lo, hi
+
+    def plane(self, axis: int, index: int) -> np.ndarray:
+        a, b = (x for x in range(3) if x != axis)
+        out = np.zeros((self.shape[a], self.shape[b]), dtype=self.box.dtype)
+        if self.lo[axis] <= index < self.hi[axis]:
+            out[self.lo[a]:self.hi[a], self.lo[b]:self.hi[b]] = \
+                np.take(self.box, index - self.lo[axis], axis=axis)
+        return out
+
+    def volume(self) -> np.ndarray:
+        out = np.zeros(self.shape, dtype=self.box.dtype)
+        lo, hi = self.lo, self.hi
+        out[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = self.box
+        return out
+
+    def __getitem__(self, key):
+        for axis, k in enumerate(key):
+            if not isinstance(k, slice):
+                return self.plane(axis, int(k))
+        raise TypeError("index one plane: vol[i, :, :], vol[:, j, :] or vol[:, :, k]")
+
+
 def _axis_weights(n_src: int, n_out: int, scale: float, offset: float):
     """template._upsample_axis's source indices, weights and inside mask along one axis."""
     s = scale * np.arange(n_out) + offset
@@ -292,8 +334,9 @@ class Prepared:
     :func:`slice_png`, ...): the output is byte-identical and skips the resample and the two
     passes over 8.7 M voxels. Make one with :func:`prepare`.
 
-    ``data`` is the 1 mm volume, or (``prepare(img, planes=True)`` for a coarse map) the coarse
-    map itself, each plane resampled exactly when a view needs it (a few ms)."""
+    ``data`` is the 1 mm volume, the box around its non-zero voxels, or (``prepare(img,
+    planes=True)`` for a coarse map) the coarse map itself, each plane resampled exactly when a
+    view needs it (a few ms)."""
 
     data: Any
     ext: Extremes
@@ -334,6 +377,9 @@ def prepare(img, planes: bool = False, extremes: Extremes | None = None) -> Prep
             return Prepared(coarse, ext)
     fine = np.ascontiguousarray(_map_on_template(img))  # argmax of a Fortran-ordered map copies it
     data, ext = _finite(fine)
+    lo, hi = _Boxed.bounds(data)
+    if np.prod(np.subtract(hi, lo)) < 0.8 * data.size:  # worth a copy: keep the box only
+        data = _Boxed(data, lo, hi)
     return Prepared(data, extremes or ext)
 
 
@@ -583,7 +629,7 @@ def mosaic_png(img, view="axial", cuts_mm=None, n_cuts=6, threshold=None,
     """Several cuts of one view side by side (default: ``n_cuts`` evenly through the map)."""
     _check(convention, view)
     data, ext = _prepared(img)
-    if isinstance(data, _CoarsePlanes):  # the cuts are chosen over the whole volume
+    if not isinstance(data, np.ndarray):  # the cuts are chosen over the whole volume
         data = data.volume()
     sc = _scale(data, threshold, vmax, ext)
     axis = VIEWS.index(view)
