@@ -211,3 +211,25 @@ def test_frame_sender_is_listed_only_when_a_frame_is_due():
     assert samples > 100
     assert 3 <= len(q) <= 0.4 * 25 + 2 and built <= 2 * len(q) + 2
     assert [m["t_s"] for m in q] == sorted(m["t_s"] for m in q)
+
+
+def test_without_streamed_frames_the_stream_says_replay(tmp_path, monkeypatch):
+    """A trial function that does not record through ``fri_app.trial`` streams nothing (as on a
+    Dask executor): frames replay the finished trial and say so."""
+    from fastapi.testclient import TestClient
+
+    from fri_app.api.app import create_app
+    from tests.service_helpers import TINY_FN, tiny_protocol
+
+    monkeypatch.setenv("PYTHONPATH", str(REPO))
+    monkeypatch.setenv("FRI_TINY_SLEEP_S", "0.3")
+    app = create_app(tmp_path, workers=1, fn_path=TINY_FN)
+    with TestClient(app) as c:
+        run_id = c.post("/api/runs", json={"protocol": tiny_protocol(), "trials_per_condition": 2}).json()["id"]
+        r = c.get(f"/api/runs/{run_id}/live", params={"max_frames": 400})
+    frames = [json.loads(line[6:]) for line in r.text.splitlines() if line.startswith("data: ")]
+    assert frames[-1]["type"] == "end"
+    assert all(f["running"] == [] for f in frames)
+    with_levels = [f for f in frames if f["levels"]]
+    assert with_levels and {f["source"] for f in with_levels} == {"replay"}
+    assert {f["source"] for f in frames if not f["levels"]} <= {None, "replay"}
