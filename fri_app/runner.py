@@ -206,10 +206,17 @@ def execute_trial(inputs: dict, fn_path: str, live_tag: tuple[str, int] | None =
             sink.detach()
 
 
+# Modules the closed-loop trial imports only when it runs (the body, the visual brain and, through
+# CIP, scipy.stats): ~2 s of a worker's first trial, before its first sample, when not warmed.
+WARM_MODULES = {DEFAULT_TRIAL_FN: ("robot_sim", "fri_app.vision")}
+
+
 def warm_up(fn_path: str) -> str:
-    """Import the trial function's module in a worker (MuJoCo, the model, the brain modules), so
-    the first trial of the first run does not pay for it."""
+    """Import the trial function's module in a worker (and what that trial imports lazily: MuJoCo,
+    the body, the brain modules), so the first trial of the first run does not pay for it."""
     importlib.import_module(fn_path.partition(":")[0])
+    for name in WARM_MODULES.get(fn_path, ()):
+        importlib.import_module(name)
     return os.getpid().__str__()
 
 
