@@ -60,10 +60,18 @@ def power_main(out_dir: Path, quick: bool) -> int:
     import concurrent.futures as cf
     import multiprocessing as mp
 
+    import numpy as np
+
     objs = POWER_OBJECTS[::3] if quick else POWER_OBJECTS
-    jobs = [dict(object=o, distance_mm=d, slant_deg=s, view_deg=v, seed=i)
-            for o in objs for i, (d, s, v) in enumerate(POWER_PLACEMENTS)]
-    jobs += [dict(j, perturb=(15.0 if k % 2 == 0 else -15.0, 0.0)) for k, j in enumerate(jobs[::2])]
+    fixed = [dict(object=o, distance_mm=d, slant_deg=s, view_deg=v, seed=i)
+             for o in objs for i, (d, s, v) in enumerate(POWER_PLACEMENTS)]
+    # and placements drawn over the range (distances 450-850 mm, slants 10-70 deg)
+    rng = np.random.default_rng(5)
+    drawn = [dict(object=objs[i % len(objs)], distance_mm=float(np.round(rng.uniform(450, 850))),
+                  slant_deg=float(np.round(rng.uniform(10, 70))), view_deg=float(np.round(rng.uniform(20, 45))),
+                  seed=100 + i) for i in range(len(objs) if quick else 3 * len(objs))]
+    jobs = fixed + drawn
+    jobs += [dict(j, perturb=(15.0 if k % 2 == 0 else -15.0, 0.0)) for k, j in enumerate(fixed[::2] + drawn[:len(drawn) // 2])]
     t0 = time.perf_counter()
     with cf.ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
         rows = list(pool.map(_power_one, jobs))
