@@ -53,7 +53,8 @@ def _power_one(kw: dict) -> dict:
             "palm": "palm" in links, "palm_array_n": round(seen.get("palm_n", 0.0), 2), "fingers": len(fingers),
             "links": sorted(k for k in links if k != "palm"), "corrections": len(corr),
             "power_corrections": sum(1 for c in corr if c.get("power")),
-            "reasons": sorted({x for c in corr for x in c.get("reasons", [])})}
+            "reasons": sorted({x for c in corr for x in c.get("reasons", [])}),
+            "wall_time_s": r["wall_time_s"], "duration_sim_s": r["duration_sim_s"]}
 
 
 def power_main(out_dir: Path, quick: bool) -> int:
@@ -105,7 +106,10 @@ def power_main(out_dir: Path, quick: bool) -> int:
               f"all three fingers {100.0 * sum(1 for r in plain if r['fingers'] == 3) / max(1, len(plain)):.0f} %",
               f"- perturbed: {len(pert)} trials, success {share(pert, 'success'):.0f} %, with ≥ 1 power correction "
               f"{100.0 * sum(1 for r in pert if r['power_corrections']) / max(1, len(pert)):.0f} %",
-              f"- wall time {time.perf_counter() - t0:.0f} s (two worker processes)"]
+              f"- trial wall time median {np.median([r['wall_time_s'] for r in rows]):.2f} s, 90th percentile "
+              f"{np.percentile([r['wall_time_s'] for r in rows], 90):.2f} s (two worker processes on the shared "
+              f"2-core machine); simulated time median {np.median([r['duration_sim_s'] for r in rows]):.1f} s",
+              f"- benchmark wall time {time.perf_counter() - t0:.0f} s"]
     text = "\n".join(lines) + "\n"
     (out_dir / "motor_power.md").write_text(text)
     print(text)
