@@ -39,7 +39,8 @@ DEFAULT_OBJECT = "box:60x60x120"
 PNG_CACHE = 1500              # rendered activation slices (~30 kB each): a live trial loops, so
                               # after its first pass every frame comes from here
 TRAJECTORY_CACHE = 32         # trials whose trajectory stays in memory
-LIVE_POSES_PER_S = 25.0       # poses a second the scene takes from a running trial, at most
+LIVE_POSES_PER_S = 15.0       # poses a second the scene takes from a running trial, at most
+                              # (a browser without a GPU draws each pose on the simulation's CPUs)
 RUN_ID_PATTERN = "^[0-9a-f]{12}$"
 MapName = Query(..., min_length=1, max_length=220,
                 description="activation:<condition>, t:<contrast> or z:<contrast>")
@@ -264,7 +265,12 @@ def show_running(state: SceneState, run_id: str, index: int, entry: dict) -> dic
             mirror.load_model(_model_for(state, spec), key=spec)
             state.shown = (run_id, index, "running")
         state.following = (run_id, index)
-        frame = mirror.show_live(entry["geoms"], entry["t_s"], source=_live_source(run_id, entry))
+        if mirror.t_s == entry["t_s"] and mirror.source == _live_source(run_id, entry):
+            # the stream already posed this sample (follow_frame): say so, send nothing again
+            frame = {"t_s": mirror.t_s, "frame": mirror.live_frames - 1, "frames": mirror.live_frames,
+                     "contacts": []}
+        else:
+            frame = mirror.show_live(entry["geoms"], entry["t_s"], source=_live_source(run_id, entry))
     return {"run": run_id, "trial": index, "duration_s": frame["t_s"], **frame}
 
 
