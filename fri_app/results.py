@@ -659,6 +659,8 @@ class _PreparedMaps:
                     continue
             images.clear()
             for t_s in times:  # then every scan's extremes
+                if not threading.main_thread().is_alive():
+                    return  # the process is exiting (e.g. `fri run` after its export)
                 try:
                     self._scan_extremes(store, run_id, float(t_s), res)
                 except Exception:  # noqa: BLE001
