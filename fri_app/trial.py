@@ -432,6 +432,7 @@ class _Trial:
         self.recruitment: dict[str, Any] = {}
         self.phase = "vision"
         self.contact_seen = False
+        self.aip_correction: dict[str, Any] | None = None  # a correction AIP relayed, until carried out
         self.estimate: dict[str, Any] | None = None
         self.memory: dict[str, Any] | None = None
 
@@ -485,7 +486,7 @@ class _Trial:
             else:
                 self.rec.clear("sii")
         if self.phase in ("reach", "grasp", "lift") and self.circuit.present("aip", t_s) and self.plan:
-            self.rec.set("aip", self.aip.monitor(chosen=self.plan["chosen"], t_s=t_s))
+            self.rec.set("aip", self.aip.monitor(chosen=self.plan["chosen"], correction=self.aip_correction, t_s=t_s))
             self._monitor_visually(t_s)
         elif not self.circuit.present("aip", t_s):
             self.rec.clear("aip", "sos", "aos")
@@ -798,6 +799,7 @@ class _Trial:
         power = self.plan["chosen"]["grip"] == "palm"
         readvances = 0
         for _ in range(MAX_CORRECTIONS + 1):
+            self.aip_correction = None  # the last correction (if any) has been carried out
             ext = {f: closure[f]["extension_mm"] for f in ("e1", "e2", "e3")}
             gc = self.circuit.gather("cb", self.t)
             if not gc.recruited:
@@ -843,6 +845,7 @@ class _Trial:
             if "aip" not in gpm.driving or "correction" not in gpm.driving["aip"]:
                 break
             applied = gpm.driving["aip"]["correction"]
+            self.aip_correction = applied  # AIP re-derives its constraints until the next check
             entry = {"alpha_deg": round(corr["alpha_deg"], 4), "z_mm": round(corr["z_mm"], 4),
                      "applied_alpha_deg": round(applied["apply_alpha_deg"], 4),
                      "applied_z_mm": round(applied["apply_z_mm"], 4), "extensions_mm": {k: round(v, 3) for k, v in ext.items()}}

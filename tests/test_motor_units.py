@@ -343,3 +343,16 @@ def test_palm_gap_from_where_the_proximal_links_feel_the_object():
     gap = _palm_gap_mm(si, {"finger_flexion_rad": {"e1": 0.2, "e2": 0.0, "e3": 0.0}})
     assert gap == pytest.approx(37.5 * math.cos(0.2) - 20.0)
     assert _palm_gap_mm({"pads": {}}, {"finger_flexion_rad": {}}) is None
+
+
+def test_aip_taking_a_correction_is_work_that_grows_with_the_correction():
+    chosen = {"grip": "precision", "approach": "side"}
+    aip = AIP("L")
+    monitor = aip.monitor(chosen=chosen).level
+    small = aip.monitor(chosen=chosen, correction={"apply_alpha_deg": 0.0, "apply_z_mm": 6.0}).level
+    big = aip.monitor(chosen=chosen, correction={"apply_alpha_deg": 8.0, "apply_z_mm": 20.0}).level
+    assert monitor < small < big < 1.0
+    # hand-worked: a side precision grip has 4 constraints (3 contacts + the opposition axis) ->
+    # monitor work 8; a 6 mm z correction adds 2*4 + 6/5 = 9.2
+    assert small == pytest.approx(planning_level(8.0 + 9.2))
+    assert aip_mod.correction_work(None, 4) == 0.0

@@ -56,6 +56,14 @@ def test_perturbed_trial_is_corrected_and_succeeds():
     assert abs(c["z_mm"]) > 5 or abs(c["alpha_deg"]) > 2 or c.get("missed")  # only over-threshold errors
     assert "correction" in [e["event"] for e in r["events"]] and "perturbed" in [e["event"] for e in r["events"]]
     _assert_grasped(r)
+    # AIP takes the correction (cb -> AIP -> PMv): its level while the correction is carried out
+    # exceeds its level while it only monitored the reach (on-line adjustment, Tunik 2005).
+    t = r["timeseries"]["t_s"]
+    aip = r["timeseries"]["modules"]["aip"]
+    first = {e["event"]: e["t_s"] for e in reversed(r["events"])}
+    reach = [a for ti, a in zip(t, aip) if first["movement_onset"] < ti < first["correction"]]
+    adjusting = [a for ti, a in zip(t, aip) if first["correction"] < ti < first["lift"]]
+    assert reach and adjusting and max(adjusting) > max(reach) + 0.1, (max(reach), max(adjusting))
 
 
 def test_connectome_edit_changes_behaviour_without_code():

@@ -430,6 +430,20 @@ def monitoring_level(n_constraints: int) -> float:
     return planning_level(n_constraints * 2.0)
 
 
+def correction_work(correction: Mapping[str, Any] | None, n_constraints: int) -> float:
+    """The work of taking a correction the cerebellum sends (cb → AIP → PMv, §6.2.4.2): AIP
+    re-derives every planned constraint for the corrected hand pose (2 units each, as when it
+    monitors them) and carries the correction itself, in units of the cerebellum's thresholds
+    (2° of α (6.12), 5 mm of z (6.13), 5 mm of a power grip's advance or shift)."""
+    if not correction:
+        return 0.0
+    size = (abs(float(correction.get("apply_alpha_deg", 0.0))) / 2.0
+            + abs(float(correction.get("apply_z_mm", 0.0))) / 5.0
+            + abs(float(correction.get("advance_mm", 0.0) or 0.0)) / 5.0
+            + abs(float(correction.get("shift_x_mm", 0.0) or 0.0)) / 5.0)
+    return 2.0 * n_constraints + size
+
+
 def plan_constraints(candidate: Mapping[str, Any]) -> int:
     """How many constraints a chosen grasp puts on execution: one per planned fingertip contact,
     plus the opposition axis, plus the spread for a tripod; a palm grasp only its palm contact and
@@ -479,6 +493,14 @@ class AIP(Module):
         )
         return outputs, record
 
-    def monitor(self, *, chosen: Mapping[str, Any], t_s: float | None = None) -> ActivationRecord:
+    def monitor(self, *, chosen: Mapping[str, Any], correction: Mapping[str, Any] | None = None,
+                t_s: float | None = None) -> ActivationRecord:
+        """While the hand moves: compare the planned constraints with what is felt; while a
+        correction it relayed is being carried out, also the work of re-deriving them
+        (:func:`correction_work`) — on-line adjustment (Tunik 2005; Glover 2005)."""
         n = plan_constraints(chosen)
+        if correction:
+            extra = correction_work(correction, n)
+            return self.record(planning_level(n * 2.0 + extra), t_s=t_s, stage="adjust", constraints=n,
+                               correction_work=round(extra, 4))
         return self.record(monitoring_level(n), t_s=t_s, stage="monitor", constraints=n)
