@@ -120,6 +120,8 @@ def browser_run(url: str, protocol: str, trials: int, slow_network: bool) -> dic
         ctx = p.chromium.launch_persistent_context(profile, executable_path="/usr/bin/chromium",
                                                    headless=True, args=FLAGS,
                                                    viewport={"width": 1280, "height": 800})
+        # Count animation frames in every frame of the page (the viser iframe's renders are them).
+        ctx.add_init_script(RAF_COUNTER)
         page = ctx.new_page()
         browser_cpu_0 = browser_cpu()
         if slow_network:
@@ -149,6 +151,8 @@ def browser_run(url: str, protocol: str, trials: int, slow_network: bool) -> dic
             s = page.evaluate("""() => ({t: performance.now() / 1000, frames: window.fri.state.live ?
                 window.fri.state.live.frames : null, images: window.fri.mri.imagesShown,
                 seeks: window.fri.scene.seeks, status: window.fri.state.run.status})""")
+            s["poses_sent"] = httpx.get(f"{url}/api/scene", timeout=10).json().get("poses_sent", 0)
+            s["scene_renders"] = scene_renders(page)
             samples.append(s)
             if s["status"] not in ("queued", "running") or s["frames"] is None:
                 break
@@ -177,8 +181,26 @@ def browser_run(url: str, protocol: str, trials: int, slow_network: bool) -> dic
         "live_frames_per_s": rate("frames"),
         "mri_frames_per_s": rate("images", per=3.0),
         "scene_seeks_per_s": rate("seeks"),
+        # the robot: poses the server sent to viser, and frames the viser iframe rendered
+        "scene_poses_sent_per_s": rate("poses_sent"),
+        "scene_renders_per_s": rate("scene_renders"),
     })
     return out
+
+
+RAF_COUNTER = """(() => { const raf = window.requestAnimationFrame.bind(window); window.__rafs = 0;
+  window.requestAnimationFrame = (cb) => raf((t) => { window.__rafs += 1; cb(t); }); })();"""
+
+
+def scene_renders(page) -> int:
+    """Animation frames the viser iframe has run (its renders, under viser's on-demand loop)."""
+    for frame in page.frames:
+        if frame is not page.main_frame and frame.url.startswith("http"):
+            try:
+                return int(frame.evaluate("window.__rafs || 0"))
+            except Exception:  # noqa: BLE001 — the iframe is reloading
+                return 0
+    return 0
 
 
 def replay_rates(url: str, seconds: float = 5.0) -> dict:

@@ -38,7 +38,7 @@ from fri_app.store import Store
 # FRI_TRIAL_FN replaces it for tests of the store and executor only (see tests/test_service.py).
 DEFAULT_TRIAL_FN = "fri_app.trial:run_trial"
 RECORD_DT_S = 0.05
-LIVE_FPS = 25.0            # frames a second each worker sends of the trial it runs, at most
+LIVE_FPS = 40.0            # frames a second each worker sends of the trial it runs, at most
 LIVE_QUEUE_FRAMES = 64     # frames waiting for the server's drain thread; more are dropped
 
 

@@ -149,6 +149,7 @@ class SceneMirror:
         self.t_s: float | None = None
         self.source: dict = {}
         self.live_frames = 0
+        self.poses_sent = 0  # pose updates sent to the viser clients since start (benchmarks read it)
 
     def _light_for_software_gl(self) -> None:
         """No shadow maps: browsers without a GPU (llvmpipe, SwiftShader) draw every pose change on
@@ -296,6 +297,7 @@ class SceneMirror:
         """Set geom poses from `{name: [x, y, z, qw, qx, qy, qz]}` (world, metres); returns how many."""
         moved = 0
         with self._lock, self._server.atomic():
+            self.poses_sent += 1
             for name, pose in poses.items():
                 view = self.geoms.get(name)
                 if view is None:
@@ -424,6 +426,7 @@ class SceneMirror:
             "duration_s": float(self.t_s or 0.0) if running else self.duration_s,
             "frames": self.live_frames if running else int(self._times.size),
             "source": self.source,
+            "poses_sent": self.poses_sent,
         }
 
 

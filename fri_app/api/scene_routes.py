@@ -39,7 +39,7 @@ DEFAULT_OBJECT = "box:60x60x120"
 PNG_CACHE = 1500              # rendered activation slices (~30 kB each): a live trial loops, so
                               # after its first pass every frame comes from here
 TRAJECTORY_CACHE = 32         # trials whose trajectory stays in memory
-LIVE_POSES_PER_S = 15.0       # poses a second the scene takes from a running trial, at most
+LIVE_POSES_PER_S = 25.0       # poses a second the scene takes from a running trial, at most
                               # (a browser without a GPU draws each pose on the simulation's CPUs)
 RUN_ID_PATTERN = "^[0-9a-f]{12}$"
 MapName = Query(..., min_length=1, max_length=220,
@@ -99,7 +99,7 @@ def startup(app) -> None:
     service = getattr(app.state, "service", None)
     if service is not None and hasattr(service, "frame_listeners"):
         service.frame_listeners.append(lambda run_id, index, entry: follow_frame(app.state.scene, run_id,
-                                                                                 index, entry))
+                                                                                 index, entry, service))
 
 
 def shutdown(app) -> None:
@@ -129,6 +129,7 @@ class SceneInfo(BaseModel):
     duration_s: float
     frames: int
     source: dict[str, Any]
+    poses_sent: int = Field(0, description="pose updates sent to the viser clients since the server started")
 
 
 class SceneShow(BaseModel):
@@ -151,6 +152,7 @@ class SceneFrame(BaseModel):
     frames: int
     duration_s: float
     contacts: list[str]
+    running: bool = Field(False, description="a running trial: the scene now follows it by itself")
 
 
 class TimelineSegment(BaseModel):
@@ -271,14 +273,30 @@ def show_running(state: SceneState, run_id: str, index: int, entry: dict) -> dic
                      "contacts": []}
         else:
             frame = mirror.show_live(entry["geoms"], entry["t_s"], source=_live_source(run_id, entry))
-    return {"run": run_id, "trial": index, "duration_s": frame["t_s"], **frame}
+    return {"run": run_id, "trial": index, "duration_s": frame["t_s"], **frame, "running": True}
 
 
-def follow_frame(state: SceneState, run_id: str, index: int, entry: dict) -> None:
+def follow_frame(state: SceneState, run_id: str, index: int, entry: dict, service=None) -> None:
     """A running trial's frame (the service's drain thread): pose the scene if it follows that
-    trial. Never waits: while a request holds the scene (loading a model), the frame is skipped."""
-    if state.following != (run_id, index) or state.mirror is None:
+    trial. Never waits: while a request holds the scene (loading a model), the frame is skipped.
+
+    When the followed trial has finished and another trial of the same run, on the same object,
+    streams, the scene moves on to it by itself (the page need not ask: it follows the run)."""
+    if state.following is None or state.mirror is None or state.following[0] != run_id:
         return
+    if state.following[1] != index:
+        if service is None or running_entry(service, run_id, state.following[1]) is not None:
+            return  # the followed trial is still running: stay with it
+        if (entry.get("object") or DEFAULT_OBJECT) != state.mirror.key:
+            return  # another object: the page's POST /api/scene/show loads its model
+        if not state.lock.acquire(blocking=False):
+            return
+        try:
+            if state.following is not None and state.following[0] == run_id:
+                state.following = (run_id, index)
+                state.shown = (run_id, index, "running")
+        finally:
+            state.lock.release()
     now = time.monotonic()
     if now - state.followed_s < 1.0 / LIVE_POSES_PER_S:
         return

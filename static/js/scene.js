@@ -73,7 +73,10 @@ export class Scene {
   }
 
   // Live: follow the trial the stream replays (without moving the user's selection otherwise).
+  // A running trial is followed by the server itself once shown (POST /api/scene/show answers
+  // running: true): asking again for every live frame would only cost the server CPU.
   follow(trial, t) {
+    if (this.shown?.running && this.shown.run === this.runId && this.shown.trial === trial) return;
     this.seek(trial, t);
   }
 
