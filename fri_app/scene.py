@@ -437,7 +437,8 @@ def contact_geoms(event: dict, names: list[str]) -> list[str]:
     """The mirrored geoms a trial's contact event touches.
 
     The trial runner names fingers (``"fingers": ["f2"]`` → every ``f2_*`` geom) and the palm
-    (``"palm": true`` → ``palm_geom``); a contact is with the object, so ``object_geom`` too.
+    (``"palm": true`` → ``palm_geom`` and the ``palm_cushion`` that carries the palm's tactile
+    array, the part that actually touches); a contact is with the object, so ``object_geom`` too.
     Events that name geoms (``geom``, ``geoms``) are taken as they are.
     """
     wanted = set()
@@ -449,7 +450,7 @@ def contact_geoms(event: dict, names: list[str]) -> list[str]:
     fingers = [f for f in event.get("fingers") or [] if isinstance(f, str)]
     wanted.update(n for n in names for f in fingers if n.startswith(f"{f}_"))
     if event.get("palm") is True:
-        wanted.add("palm_geom")
+        wanted.update(("palm_geom", "palm_cushion"))
     if fingers or event.get("palm") is True:
         wanted.add(OBJECT_GEOM)
     return sorted(n for n in names if n in wanted)

@@ -128,5 +128,6 @@ def test_contact_events_of_the_trial_runner_name_fingers_and_palm(model, mirror)
     touched = contact_geoms({"t_s": 4.45, "event": "contact", "fingers": ["f2"], "palm": False}, names)
     assert "object_geom" in touched and "f2_pad" in touched and "f2_dist_geom" in touched
     assert not any(n.startswith(("f1_", "f3_")) for n in touched) and "palm_geom" not in touched
-    assert "palm_geom" in contact_geoms({"event": "contact", "fingers": [], "palm": True}, names)
+    palm = contact_geoms({"event": "contact", "fingers": [], "palm": True}, names)
+    assert "palm_geom" in palm and "palm_cushion" in palm  # the cushion carries the palm's array
     assert contact_geoms({"event": "contact"}, names) == []
