@@ -120,6 +120,7 @@ class Recorder:
         self.tick_hooks: list[Any] = []
         self.robot: dict[str, Any] = {"hand_mm": [], "extensions_mm": {}, "object_lift_mm": []}
         self.pending_vision: list[int] = []  # sample indices taken while the visual brain worked
+        self._members: dict[str, list[str]] | None = None
         self.in_vision = False
 
     def set(self, module: str, record: ActivationRecord | None) -> None:
@@ -160,12 +161,14 @@ class Recorder:
 
     def current_areas(self) -> dict[str, float]:
         """Each area's level now: 1 − Π(1 − level) over its modules, as :meth:`areas`."""
+        if self._members is None:  # which modules make each area (the connectome does not change)
+            self._members = {key: [m for m, spec in self.connectome.modules.items() if key in spec.keys]
+                             for key in self.connectome.area_keys()}
         out: dict[str, float] = {}
-        for key in self.connectome.area_keys():
+        for key, members in self._members.items():
             rest = 1.0
-            for m, spec in self.connectome.modules.items():
-                if key in spec.keys:
-                    rest *= 1.0 - self.modules[m][-1]
+            for m in members:
+                rest *= 1.0 - self.modules[m][-1]
             out[key] = round(1.0 - rest, 6)
         return out
 
