@@ -568,8 +568,9 @@ class _PreparedMaps:
     plane resampled exactly when drawn), least recent evicted; one preparation per key at a
     time and at most ``slots`` at once (each decodes ~70 MB transiently). When a run is analysed
     (from its maps still in memory: no decoding, and the prepared map shares their memory) and
-    after a run's first slice request, a background thread prepares its maps, one at a time,
-    while they fit in the budget without evicting anything."""
+    after a run's first slice request, a background thread prepares its maps, one at a time:
+    a freshly analysed run's evicting other runs' least recent maps if needed, a run merely asked
+    about only while they fit in what is free."""
 
     def __init__(self, budget_bytes: int = 320 * 2**20, slots: int = 2) -> None:
         self.budget = budget_bytes
@@ -649,10 +650,20 @@ class _PreparedMaps:
                 continue
             times = _list(_get(res, "frame_times_s"))
             middle = float(times[len(times) // 2]) if times else None  # bold's default scan
+            # A fresh analysis (its maps handed over) is what a dashboard opens next: it may push
+            # other runs' least recent maps out, up to the whole budget for itself; a run merely
+            # asked about prepares only into room that is free.
+            fresh = bool(images)
+            run_key = (str(store.path), run_id)
             for name in [*sorted(_get(res, "maps") or {}), "bold"]:
                 img = images.pop(name, None)  # freed as soon as it is prepared
+                if fresh:
+                    with self._lock:
+                        mine = sum(v.nbytes for k, v in self._items.items() if k[:2] == run_key)
+                    if mine + _map_bytes() > self.budget:
+                        break
                 try:
-                    if _prepared_map(store, run_id, name, middle, background=True,
+                    if _prepared_map(store, run_id, name, middle, background=not fresh,
                                      image=img) is None:
                         break  # the budget is full: later requests prepare what they need
                 except Exception:  # noqa: BLE001 — the request for this map reports the error
