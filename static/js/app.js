@@ -242,6 +242,8 @@ function setBadge(status) {
 
 function showRun(run) {
   state.run = run;
+  const msg = $("run-message");  // "run queued" / "replay started" say nothing once it runs
+  if (run.status !== "queued" && msg.classList.contains("ok")) msg.textContent = "";
   setProgress(run.progress);
   setBadge(run.status);
   $("run-title").textContent = `${run.protocol_name ?? run.protocol?.name ?? ""} · ${run.id}`;
