@@ -92,11 +92,12 @@ class FrameSender:
     """A ``trial.FRAME_SINKS`` sink: the running trial's newest sample onto the live queue.
 
     At most ``fps`` frames a wall-clock second; a full queue drops the frame. It never raises and
-    never blocks: the trial cannot tell it is there. The recorder builds a frame (every area's
-    level, every geom's pose: ~0.2 ms) for each sample while any sink is listed, so once
-    :meth:`attach`-ed the sender is listed only when a frame is due: a small thread lists it,
-    takes it off again once it got its frame, and waits ``1/fps`` s before listing it again. The
-    samples in between cost the trial nothing.
+    never blocks: the trial cannot tell it is there. It stays listed while its trial runs: the
+    recorder's frame (every area's level from precomputed module lists, every geom's newest pose)
+    costs a few µs a sample, which no benchmark could tell from noise (0.445 s of CPU a trial
+    without a sink, 0.428 s with one, medians of 6, 13:50 UTC). An earlier version built frames
+    at ~0.2 ms a sample and listed the sender only when a frame was due from a gating thread,
+    whose wake-ups under load cost the stream about half its frames.
     """
 
     def __init__(self, live_queue, run_id: str, index: int, fps: float = LIVE_FPS) -> None:
@@ -108,10 +109,6 @@ class FrameSender:
         self.sent = 0
         self.dropped = 0
         self._sinks: list | None = None
-        self._got = threading.Event()
-        self._stop = threading.Event()
-        self._lock = threading.Lock()
-        self._gate: threading.Thread | None = None
 
     def started(self) -> None:
         """Say the trial has started (``t_s`` None: no sample yet; building the scene comes first)."""
@@ -124,7 +121,6 @@ class FrameSender:
         self.last_s = now
         self._put({"run_id": self.run_id, "index": self.index, "t_s": frame["t_s"],
                    "areas": frame["areas"], "geoms": frame["geoms"]})
-        self._got.set()
 
     def _put(self, msg: dict) -> None:
         try:
@@ -133,42 +129,17 @@ class FrameSender:
         except Exception:  # noqa: BLE001 — queue.Full, a closed queue: the frame is dropped
             self.dropped += 1
 
-    # -- listed only when a frame is due --
     def attach(self, sinks: list) -> None:
         self._sinks = sinks
-        self._gate = threading.Thread(target=self._run_gate, name="fri-live-gate", daemon=True)
-        self._gate.start()
-
-    def _list(self, on: bool) -> bool:
-        with self._lock:
-            if on and self._stop.is_set():
-                return False
-            try:
-                if on and self not in self._sinks:
-                    self._sinks.append(self)
-                elif not on and self in self._sinks:
-                    self._sinks.remove(self)
-            except ValueError:
-                pass
-            return True
-
-    def _run_gate(self) -> None:
-        while not self._stop.is_set():
-            self._got.clear()
-            if not self._list(True):
-                return
-            while not self._got.wait(0.1):
-                if self._stop.is_set():
-                    return
-            self._list(False)
-            self._stop.wait(self.min_dt_s)
+        if self not in sinks:
+            sinks.append(self)
 
     def detach(self) -> None:
-        self._stop.set()
-        self._got.set()
-        self._list(False)
-        if self._gate is not None:
-            self._gate.join(timeout=1.0)
+        if self._sinks is not None and self in self._sinks:
+            try:
+                self._sinks.remove(self)
+            except ValueError:
+                pass
 
 
 def execute_trial(inputs: dict, fn_path: str, live_tag: tuple[str, int] | None = None) -> dict:

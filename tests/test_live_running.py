@@ -189,27 +189,26 @@ class _ListQueue(list):
         self.append(item)
 
 
-def test_frame_sender_is_listed_only_when_a_frame_is_due():
-    """The recorder builds a frame for each sample only while a sink is listed: attached, the
-    sender is listed about 25 times a second, whatever the sample rate, and gone once detached."""
+def test_frame_sender_is_listed_while_attached_and_throttles_itself():
+    """Attached, the sender is a listed sink for every sample and passes at most ``fps`` frames a
+    second, newest first in time; detached, it is gone."""
     sinks: list = []
     q = _ListQueue()
     sender = FrameSender(q, "0123456789ab", 0, fps=25.0)
     sender.attach(sinks)
-    built, samples = 0, 0
+    assert sinks == [sender]
+    samples = 0
     t0 = time.monotonic()
     while time.monotonic() - t0 < 0.4:  # a recorder sampling every ~1 ms
         samples += 1
-        if sinks:
-            built += 1
-            frame = {"t_s": samples * 0.001, "areas": {"AIP_L": 0.1}, "geoms": {}}
-            for sink in sinks:
-                sink(frame)
+        frame = {"t_s": samples * 0.001, "areas": {"AIP_L": 0.1}, "geoms": {}}
+        for sink in sinks:
+            sink(frame)
         time.sleep(0.001)
     sender.detach()
     assert sinks == []
     assert samples > 100
-    assert 3 <= len(q) <= 0.4 * 25 + 2 and built <= 2 * len(q) + 2
+    assert 6 <= len(q) <= 0.4 * 25 + 2
     assert [m["t_s"] for m in q] == sorted(m["t_s"] for m in q)
 
 
