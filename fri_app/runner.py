@@ -38,6 +38,7 @@ from fri_app.store import Store
 # FRI_TRIAL_FN replaces it for tests of the store and executor only (see tests/test_service.py).
 DEFAULT_TRIAL_FN = "fri_app.trial:run_trial"
 RECORD_DT_S = 0.05
+KEY_HOLD_S = 0.15          # how long a key frame stays the newest of its trial
 LIVE_FPS = 40.0            # frames a second each worker sends of the trial it runs, at most
 LIVE_QUEUE_FRAMES = 64     # frames waiting for the server's drain thread; more are dropped
 
@@ -116,9 +117,13 @@ class FrameSender:
 
     def __call__(self, frame: dict) -> None:
         now = time.monotonic()
-        if now - self.last_s < self.min_dt_s:
+        key = bool(frame.get("key"))
+        if not key and now - self.last_s < self.min_dt_s:
             return
-        self.last_s = now
+        # A key frame (the visual areas' levels, known only once vision is done) always goes, and
+        # holds the stream for KEY_HOLD_S so the server's newest-frame state keeps it long enough
+        # for a 20 frames/s client to see it (the trial runs many times faster than real time).
+        self.last_s = now + (KEY_HOLD_S if key else 0.0)
         self._put({"run_id": self.run_id, "index": self.index, "t_s": frame["t_s"],
                    "areas": frame["areas"], "geoms": frame["geoms"]})
 

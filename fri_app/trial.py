@@ -99,8 +99,10 @@ class TrialInputs:
 
 
 # Callables given each sample while a trial runs: ``sink(frame)`` with ``frame`` =
-# ``{"t_s", "areas": {"AIP_L": level, …}, "geoms": {name: pose}}`` (the newest sample only; a sink
-# keeps or drops it, and must be quick). The service's workers use it to stream the running
+# ``{"t_s", "areas": {"AIP_L": level, …}, "geoms": {name: pose}, "key": bool}`` (the newest sample
+# only; a sink keeps or drops it, and must be quick). ``key`` marks a sample a viewer should not
+# miss: the first one after the visual brain reported (its levels are only known then; the samples
+# taken while it worked are filled in afterwards, in the stored series). The service's workers use it to stream the running
 # trial; nothing in a trial's result depends on it.
 FRAME_SINKS: list[Any] = []
 
@@ -121,6 +123,7 @@ class Recorder:
         self.robot: dict[str, Any] = {"hand_mm": [], "extensions_mm": {}, "object_lift_mm": []}
         self.pending_vision: list[int] = []  # sample indices taken while the visual brain worked
         self._members: dict[str, list[str]] | None = None
+        self.key_next = False  # the next sample is a key frame for live viewers (FRAME_SINKS)
         self.in_vision = False
 
     def set(self, module: str, record: ActivationRecord | None) -> None:
@@ -155,7 +158,8 @@ class Recorder:
             self.pending_vision.append(len(self.t_s) - 1)
         if FRAME_SINKS:
             frame = {"t_s": self.t_s[-1], "areas": self.current_areas(),
-                     "geoms": {g: poses[-1] for g, poses in self.geoms.items()}}
+                     "geoms": {g: poses[-1] for g, poses in self.geoms.items()}, "key": self.key_next}
+            self.key_next = False
             for sink in FRAME_SINKS:
                 sink(frame)
 
@@ -541,6 +545,7 @@ class _Trial:
             if r is not None and circuit.present(m, self.t):
                 rec.set(m, r)
                 rec.fill(indices, m, r.level)
+        rec.key_next = True  # the visual areas' levels are known now: let a live viewer see them
         self._deliver_vision(seen)
         self.think(THINK_MIN_S)  # the visual areas settle; their levels are sampled
         self.event("vision_done", took_s=round(self.t - t0, 4), cls=seen.get("class"),

@@ -212,6 +212,15 @@ def test_frame_sender_is_listed_while_attached_and_throttles_itself():
     assert [m["t_s"] for m in q] == sorted(m["t_s"] for m in q)
 
 
+def test_a_key_frame_always_goes_and_holds_the_stream():
+    q = _ListQueue()
+    sender = FrameSender(q, "0123456789ab", 0, fps=25.0)
+    sender({"t_s": 0.0, "areas": {}, "geoms": {}})
+    sender({"t_s": 0.05, "areas": {"V1_L": 0.8}, "geoms": {}, "key": True})  # within 40 ms: still sent
+    sender({"t_s": 0.10, "areas": {}, "geoms": {}})  # held back: the key frame stays the newest
+    assert [m["t_s"] for m in q] == [0.0, 0.05]
+
+
 def test_without_streamed_frames_the_stream_says_replay(tmp_path, monkeypatch):
     """A trial function that does not record through ``fri_app.trial`` streams nothing (as on a
     Dask executor): frames replay the finished trial and say so."""

@@ -18,4 +18,8 @@ def test_frame_sink_sees_every_sample_and_the_last_one_matches_the_series():
     assert last["areas"] == {k: v[-1] for k, v in ts["areas"].items()}
     assert set(last["geoms"]) == set(r["trajectory"]["geoms"])
     assert max(f["areas"]["AIP_L"] for f in frames) > 0.0
+    # one key frame: the first sample after vision, with the visual areas' levels
+    keys = [f for f in frames if f["key"]]
+    assert len(keys) == 1 and keys[0]["areas"]["V1_L"] > 0.0
+    assert all(f["areas"]["V1_L"] == 0.0 for f in frames if f["t_s"] < keys[0]["t_s"])
     assert not trial.FRAME_SINKS
