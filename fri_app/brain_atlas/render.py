@@ -291,17 +291,6 @@ class _Boxed:
         raise TypeError("index one plane: vol[i, :, :], vol[:, j, :] or vol[:, :, k]")
 
 
-def _axis_weights(n_src: int, n_out: int, scale: float, offset: float):
-    """template._upsample_axis's source indices, weights and inside mask along one axis."""
-    s = scale * np.arange(n_out) + offset
-    inside = (s >= -1e-9) & (s <= n_src - 1 + 1e-9)
-    s = np.clip(s, 0, n_src - 1)
-    i0 = np.minimum(np.floor(s).astype(int), max(n_src - 2, 0))
-    w = (s - i0).astype(np.float32)
-    i1 = np.minimum(i0 + 1, n_src - 1)
-    return i0, i1, w, inside.astype(np.float32)
-
-
 @functools.lru_cache(maxsize=8)
 def _coarse_grid(src_shape: tuple, out_shape: tuple, m_bytes: bytes):
     """Per axis of a coarse grid seen on the template: the weights, and the cells (1 mm voxels
@@ -309,7 +298,7 @@ def _coarse_grid(src_shape: tuple, out_shape: tuple, m_bytes: bytes):
     their upper source index; whether any 1 mm voxel lies outside. The same for every scan of
     a run: computed once."""
     m = np.frombuffer(m_bytes, dtype=float).reshape(4, 4)
-    axes = [_axis_weights(src_shape[a], out_shape[a], m[a, a], m[a, 3]) for a in range(3)]
+    axes = [template.axis_weights(src_shape[a], out_shape[a], m[a, a], m[a, 3]) for a in range(3)]
     members = []
     for i0, i1, w, inside in axes:
         inner = np.nonzero(inside > 0)[0]

@@ -228,22 +228,29 @@ def grid(voxel_mm: int = 1) -> Grid:
     return Grid(f, affine, shape, gm, brain)
 
 
-def _upsample_axis(src: np.ndarray, axis: int, scale: float, offset: float, n_out: int
-                   ) -> np.ndarray:
-    """Linear interpolation along one axis: out[o] = src at source index scale * o + offset,
-    zero outside [0, n_src - 1]."""
-    n_src = src.shape[axis]
+def axis_weights(n_src: int, n_out: int, scale: float, offset: float):
+    """Linear interpolation along one axis onto ``n_out`` points at source index
+    scale * o + offset: (lower index, upper index, float32 weight of the upper, float32 1 inside
+    [0, n_src - 1] else 0)."""
     s = scale * np.arange(n_out) + offset
     inside = (s >= -1e-9) & (s <= n_src - 1 + 1e-9)
     s = np.clip(s, 0, n_src - 1)
     i0 = np.minimum(np.floor(s).astype(int), max(n_src - 2, 0))
     w = (s - i0).astype(np.float32)
     i1 = np.minimum(i0 + 1, n_src - 1)
+    return i0, i1, w, inside.astype(np.float32)
+
+
+def _upsample_axis(src: np.ndarray, axis: int, scale: float, offset: float, n_out: int
+                   ) -> np.ndarray:
+    """Linear interpolation along one axis: out[o] = src at source index scale * o + offset,
+    zero outside [0, n_src - 1]."""
+    i0, i1, w, inside = axis_weights(src.shape[axis], n_out, scale, offset)
     shape = [1] * src.ndim
     shape[axis] = n_out
     w = w.reshape(shape)
     out = np.take(src, i0, axis=axis) * (1 - w) + np.take(src, i1, axis=axis) * w
-    return out * inside.reshape(shape).astype(np.float32)
+    return out * inside.reshape(shape)
 
 
 def to_template_grid(data: np.ndarray, affine: np.ndarray, order: int = 1) -> np.ndarray:
