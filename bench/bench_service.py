@@ -197,10 +197,15 @@ def _curl_clients(url: str, pid: int, run_id: str, clients: int, requests_per_cl
     cfg.write_text("\n".join(lines) + "\n")
     cpu0 = _cpu_s(pid)
     t0 = time.perf_counter()
+    import resource
+
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     r = subprocess.run(["curl", "-s", "--parallel", "--parallel-max", str(clients), "-K", str(cfg),
                         "-w", "%{http_code} %{time_total}\n"], capture_output=True, text=True)
     wall = time.perf_counter() - t0
     cpu = _cpu_s(pid) - cpu0
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    client_cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     rows = [line.split() for line in r.stdout.splitlines() if line.strip()]
     times = [float(t) for _, t in rows]
     q = statistics.quantiles(times, n=100)
@@ -209,7 +214,7 @@ def _curl_clients(url: str, pid: int, run_id: str, clients: int, requests_per_cl
             "p50_ms": round(1000 * q[49], 1), "p95_ms": round(1000 * q[94], 1),
             "max_ms": round(1000 * max(times), 1), "throughput_rps": round(len(times) / wall, 1),
             "server_cpu_ms_per_request": round(1000 * cpu / len(times), 2),
-            "rss_mb": _rss_mb(pid), "uptime": _uptime()}
+            "client_cpu_s": round(client_cpu, 3), "rss_mb": _rss_mb(pid), "uptime": _uptime()}
 
 
 def bench_slices(url: str, pid: int, run_ids: list[str], clients: int, requests_per_client: int) -> dict:

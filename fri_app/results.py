@@ -8,6 +8,7 @@ the same files (:func:`export_files`).
 """
 from __future__ import annotations
 
+import concurrent.futures as cf
 import csv
 import functools
 import gzip
@@ -516,7 +517,13 @@ def _to_bytes(img) -> bytes:
 class _PngCache:
     """Rendered slices by (store, run, digest, parameters): a byte budget, least recent evicted;
     one render per key at a time (others wait for it). ``slots`` bounds the drawings at once
-    (the machine has few cores; a drawing of a prepared map is CPU only)."""
+    (the machine has few cores; a drawing of a prepared map is CPU only).
+
+    The server draws on its own ``slots`` threads, first come first served (:meth:`future`):
+    with 20 clients asking at once, a pool of request threads all contending for a semaphore
+    and the GIL served some requests several times later than others (p95 three times the
+    mean); a FIFO queue in front of two drawing threads gives each request its turn, and a
+    request for a slice already being drawn waits for that drawing without holding a thread."""
 
     def __init__(self, budget_bytes: int = 128 * 2**20, slots: int = 2) -> None:
         self.budget = budget_bytes
@@ -524,7 +531,10 @@ class _PngCache:
         self._items: OrderedDict[tuple, bytes] = OrderedDict()
         self._lock = threading.Lock()
         self._keys: dict[tuple, threading.Lock] = {}
+        self._pending: dict[tuple, cf.Future] = {}
         self.slots = threading.BoundedSemaphore(slots)
+        self._n_slots = slots
+        self._drawers: cf.ThreadPoolExecutor | None = None
 
     def peek(self, key: tuple) -> bytes | None:
         with self._lock:
@@ -533,11 +543,29 @@ class _PngCache:
                 self._items.move_to_end(key)
             return png
 
+    def _keep(self, key: tuple, png: bytes) -> None:
+        with self._lock:
+            if key in self._items:
+                return
+            self._items[key] = png
+            self.used += len(png)
+            while self.used > self.budget and len(self._items) > 1:
+                _, old = self._items.popitem(last=False)
+                self.used -= len(old)
+
     def get(self, key: tuple, render):
+        """The PNG, drawn in the calling thread if need be (export, ``fri run``, tests)."""
         with self._lock:
             if key in self._items:
                 self._items.move_to_end(key)
                 return self._items[key]
+            pending = self._pending.get(key)
+        if pending is not None:  # being drawn for the server: wait for that drawing
+            return pending.result()
+        return self._draw(key, render)
+
+    def _draw(self, key: tuple, render) -> bytes:
+        with self._lock:
             key_lock = self._keys.setdefault(key, threading.Lock())
         with key_lock:
             try:
@@ -545,16 +573,42 @@ class _PngCache:
                     if key in self._items:
                         return self._items[key]
                 png = render()
-                with self._lock:
-                    self._items[key] = png
-                    self.used += len(png)
-                    while self.used > self.budget and len(self._items) > 1:
-                        _, old = self._items.popitem(last=False)
-                        self.used -= len(old)
+                self._keep(key, png)
                 return png
             finally:  # also after a failed render (a 404 map): no lock left behind per bad key
                 with self._lock:
                     self._keys.pop(key, None)
+
+    def future(self, key: tuple, render) -> cf.Future:
+        """The PNG as a future, drawn on the drawing threads in the order asked (the server's
+        path: ``asyncio.wrap_future`` it). A failed drawing fails every waiter and is not kept."""
+        with self._lock:
+            fut: cf.Future = cf.Future()
+            if key in self._items:
+                self._items.move_to_end(key)
+                fut.set_result(self._items[key])
+                return fut
+            if key in self._pending:
+                return self._pending[key]
+            self._pending[key] = fut
+            if self._drawers is None:
+                self._drawers = cf.ThreadPoolExecutor(self._n_slots, thread_name_prefix="fri-draw")
+            drawers = self._drawers
+
+        def draw() -> None:
+            try:
+                png = self._draw(key, render)
+            except BaseException as exc:  # noqa: BLE001 — handed to every waiter
+                with self._lock:
+                    self._pending.pop(key, None)
+                fut.set_exception(exc)
+                return
+            with self._lock:
+                self._pending.pop(key, None)
+            fut.set_result(png)
+
+        drawers.submit(draw)
+        return fut
 
 
 class _PreparedMaps:
@@ -723,7 +777,7 @@ def _prepared_map(store: Store, run_id: str, name: str, t_s, background: bool = 
         t_s = None
     else:
         if t_s is None:  # get_map's default scan, named by its time: one entry for both
-            times = _frame_times(store, run_id, store.get_run(run_id)["digest"])
+            times = _frame_times(store, run_id, store.run_digest(run_id))
             t_s = float(times[len(times) // 2]) if times else None
         with PREPARED._lock:
             extremes = PREPARED.scan_extremes.get((str(store.path), run_id, t_s))
@@ -784,20 +838,13 @@ def _slice_key(store: Store, run_id: str, name: str, view: str, cut, t_s, thresh
             raise UserError(f"{label} must be a finite number")
     if threshold is not None and not 0 <= threshold <= 1e6:
         raise UserError("threshold must be ≥ 0")
-    run = store.get_run(run_id)
+    digest = store.run_digest(run_id)
     if name == "bold" and t_s is not None:  # one image per scan: snap t to the nearest scan time
-        times = _frame_times(store, run_id, run["digest"])
+        times = _frame_times(store, run_id, digest)
         if times and times[0] - 1e-9 <= t_s <= times[-1] + 1e-9:
             t_s = float(min(times, key=lambda x: abs(x - t_s)))
     threshold = None if threshold is None else float(threshold)
-    return (str(store.path), run_id, run["digest"], name, view, cut, t_s, threshold, convention)
-
-
-def cached_slice(store: Store, run_id: str, name: str, view: str = "ortho", cut=None,
-                 t_s: float | None = None, threshold: float | None = None,
-                 convention: str = "neurological") -> bytes | None:
-    """The PNG if it is already rendered (cheap: the API answers it without a thread hop)."""
-    return PNG_CACHE.peek(_slice_key(store, run_id, name, view, cut, t_s, threshold, convention))
+    return (str(store.path), run_id, digest, name, view, cut, t_s, threshold, convention)
 
 
 def slice_png(store: Store, run_id: str, name: str, view: str = "ortho", cut=None,
@@ -806,6 +853,17 @@ def slice_png(store: Store, run_id: str, name: str, view: str = "ortho", cut=Non
     """PNG of a map (cached per run, digest and parameters: a stored run never changes). The
     first request of a run has its other maps prepared in the background."""
     return _slice_png(store, run_id, name, view, cut, t_s, threshold, convention, schedule=True)
+
+
+def slice_future(store: Store, run_id: str, name: str, view: str = "ortho", cut=None,
+                 t_s: float | None = None, threshold: float | None = None,
+                 convention: str = "neurological") -> cf.Future:
+    """:func:`slice_png` as a future drawn on the server's drawing threads, first come first
+    served; a bad request raises here (before anything is queued), a missing map in the future."""
+    key = _slice_key(store, run_id, name, view, cut, t_s, threshold, convention)
+    _, _, _, name, view, cut, t_s, threshold, convention = key
+    return PNG_CACHE.future(key, lambda: _render(store, run_id, name, view, cut, t_s, threshold,
+                                                 convention, True))
 
 
 def _slice_png(store: Store, run_id: str, name: str, view: str, cut, t_s, threshold, convention,

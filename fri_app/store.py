@@ -200,6 +200,15 @@ class Store:
         run["protocol"] = json.loads(run["protocol"])
         return run
 
+    def run_digest(self, run_id: str) -> str | None:
+        """Only the run's digest (None until it finishes): what a slice request needs to key its
+        cache, without decoding the stored protocol."""
+        check_run_id(run_id)
+        row = self._db().execute("SELECT digest FROM runs WHERE id=?", (run_id,)).fetchone()
+        if row is None:
+            raise NotFound(f"no run {run_id!r}")
+        return row[0]
+
     def list_runs(self, limit: int = 100, offset: int = 0) -> list[dict]:
         rows = self._db().execute(
             "SELECT r.id, r.protocol_name, r.status, r.seed, r.trials_per_condition, r.n_trials,"

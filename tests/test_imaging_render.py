@@ -146,3 +146,30 @@ def test_nan_outside_a_mask_renders_as_empty(left_aip):
     x, y, w, h = layout.panels["coronal"]
     assert _overlay_mask(canvas[y:y + h, x:x + w]).any()
     assert layout.cut_mm[0] < 0  # the peak is still found: AIP_L
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 7), (5, 1), (37, 53), (466, 394)])
+def test_png_encoder_keeps_every_pixel(shape):
+    """render.encode_png (Up filter, ISA-L deflate) decodes to the very pixels it was given, in
+    OpenCV's and in Pillow's decoders (Pillow also checks every chunk's CRC)."""
+    import io
+
+    from PIL import Image
+
+    rng = np.random.default_rng(sum(shape))
+    bgr = rng.integers(0, 256, size=(*shape, 3), dtype=np.uint8)
+    bgr[shape[0] // 2:] = bgr[:1]  # runs of equal rows, as the 2 px per mm views have
+    for level in (0, 1, 3):
+        png = render.encode_png(bgr, level)
+        back = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+        assert back is not None and np.array_equal(back, bgr), level
+        with Image.open(io.BytesIO(png)) as im:
+            im.verify()
+        with Image.open(io.BytesIO(png)) as im:
+            assert im.mode == "RGB" and np.array_equal(np.asarray(im), bgr[:, :, ::-1])
+
+
+def test_png_encoder_rejects_what_is_not_an_image():
+    for bad in (np.zeros((4, 4), np.uint8), np.zeros((4, 4, 3), np.float32), np.zeros((0, 4, 3), np.uint8)):
+        with pytest.raises(ValueError, match="H x W x 3 uint8"):
+            render.encode_png(bad)

@@ -246,3 +246,44 @@ def test_the_budget_bounds_the_memory_and_the_background(analysed):
     for t in threads:
         t.join()
     assert len(calls) == 1 and len({id(p) for p in out}) == 1
+
+
+def test_the_servers_drawings_are_first_come_first_served_and_shared(analysed, monkeypatch):
+    """results.slice_future (the API's path): drawn on the drawing threads in the order asked,
+    one drawing per slice however many ask for it, the same bytes as slice_png, and a failed
+    drawing fails its waiters and leaves nothing pending."""
+    store, run_id = analysed
+    cache = results._PngCache(slots=1)  # one drawing thread: the order is observable
+    monkeypatch.setattr(results, "PNG_CACHE", cache)
+    real, drawn, gate = results._render, [], threading.Event()
+
+    def spy(store_, run_, name, view, cut, *rest, **kw):
+        drawn.append((name, view, cut))
+        if len(drawn) == 1:
+            assert gate.wait(30)  # hold the only drawer while the others queue up
+        return real(store_, run_, name, view, cut, *rest, **kw)
+
+    monkeypatch.setattr(results, "_render", spy)
+    name = [n for n in results.stored_analysis(store, run_id)["maps"] if n != "bold"][0]
+    cuts = ["-30", "-10", "10", "30", "50"]
+    first = results.slice_future(store, run_id, name, "axial", cuts[0])
+    t0 = time.time()
+    while not drawn:
+        assert time.time() - t0 < 30
+        time.sleep(0.01)
+    later = [results.slice_future(store, run_id, name, "axial", c) for c in cuts[1:]]
+    again = [results.slice_future(store, run_id, name, "axial", cuts[2]) for _ in range(5)]
+    assert all(f is later[1] for f in again)  # asked again while queued: the same drawing
+    assert not any(f.done() for f in [first, *later])
+    gate.set()
+    pngs = [f.result(timeout=60) for f in [first, *later]]
+    assert [c for _, _, c in drawn] == [float(c) for c in cuts]  # in the order asked, once each
+    assert pngs == [_plain(store, run_id, name, "axial", c) for c in cuts]
+    done = results.slice_future(store, run_id, name, "axial", cuts[0])
+    assert done.done() and done.result() == pngs[0] and len(drawn) == len(cuts)  # kept
+    bad = results.slice_future(store, run_id, "activation:nothing", "axial")
+    with pytest.raises(NotFound):
+        bad.result(timeout=60)
+    assert not cache._pending and not cache._keys
+    with pytest.raises(UserError):  # a bad request fails before anything is queued
+        results.slice_future(store, run_id, name, "axial", "1,2")

@@ -1,6 +1,7 @@
 """Results of a run: time courses, NIfTI maps, PNG slices, cluster tables, summary, export.zip."""
 from __future__ import annotations
 
+import asyncio
 from typing import Any, Literal, Optional
 
 from fastapi import APIRouter, Depends, Query
@@ -59,9 +60,10 @@ async def slices_png(run_id: str = RunId,
                      convention: Literal["neurological", "radiological"] = "neurological",
                      store=Depends(get_store)):
     """A map painted on the MRI template: one view or the three (sagittal, coronal, axial)."""
-    png = results.cached_slice(store, run_id, map, view, cut, t, threshold, convention)  # 404/422 here too
-    if png is None:
-        png = await run_in_threadpool(results.slice_png, store, run_id, map, view, cut, t, threshold, convention)
+    # 404/422 raised here; a slice drawn before is answered at once, a new one is drawn on the
+    # server's drawing threads, first come first served
+    fut = results.slice_future(store, run_id, map, view, cut, t, threshold, convention)
+    png = fut.result() if fut.done() else await asyncio.wrap_future(fut)
     return Response(png, media_type="image/png", headers={"Cache-Control": "private, max-age=60"})
 
 

@@ -448,7 +448,7 @@ class PlanePainter:
         threshold = float(threshold)
         sc = render.Scale(threshold, max(float(vmax), threshold + 1e-6), False)
         bgr = render._panel(data, render._anatomy_u8(), view, ijk, mm, sc, convention, 2)
-        return render._encode(bgr)
+        return render.encode_png(bgr)
 
 
 PAINTER = PlanePainter()

@@ -11,16 +11,20 @@ means stronger, Fig. 7.4); a signed map (t, z) a diverging cold-hot scale. Voxel
 |value| < threshold are not painted; the colourbar marks the threshold.
 
 The 1 mm anatomy is precomputed once as uint8; a 3-view PNG is slicing, a lookup table, one
-resize and ``cv2.imencode`` (see bench/bench_imaging.py for timings).
+resize and a PNG written here (Up filter, ISA-L deflate; see :func:`encode_png` and
+bench/bench_imaging.py for timings).
 """
 from __future__ import annotations
 
 import functools
+import struct
+import zlib
 from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
+from isal import isal_zlib
 
 from fri_app.brain_atlas import template, transforms
 from fri_app.errors import UserError
@@ -31,9 +35,18 @@ FONT = cv2.FONT_HERSHEY_SIMPLEX
 WHITE = (255, 255, 255)
 CROSS = (255, 200, 0)  # BGR light blue: never confused with the hot/cold overlay
 BG = (0, 0, 0)
-# zlib level 1 with the single "Up" row filter: ~2.5x faster than libpng's adaptive filters
-# for the same size on these images (bench/bench_imaging.py).
-PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
+# The PNG's deflate level, ISA-L's scale (0-3). A slice PNG is drawn per request, so its
+# encoding is most of a first render: libpng (cv2.imencode) at zlib level 1 with the Up filter
+# took 1.5-2.1 ms for one view and 6.2 ms for the ortho view; ISA-L at level 1 takes 0.3-0.4 and
+# 1.3 ms for files ~1.45x larger (31 -> 44 kB for a view), which loopback and a LAN do not feel
+# (bench/bench_imaging.py). The pixels are the same whatever the level.
+PNG_LEVEL = 1
+# OpenCV's own thread pool splits each small resize or colour conversion across the cores and
+# hands the halves back: on the server, where many slices are drawn at once, that is pure
+# overhead (0.15 s of 1 s of CPU for 187 first renders). One thread per call; the caller's
+# threads give the parallelism.
+cv2.setNumThreads(1)
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def _lut(kind: str) -> np.ndarray:
@@ -53,6 +66,8 @@ def _lut(kind: str) -> np.ndarray:
 
 
 HOT, COLD = _lut("hot"), _lut("cold")
+# grey levels 0-255, then HOT, then COLD: what a pixel's code (see _colour) looks up
+_PAINT = np.concatenate([np.repeat(np.arange(256, dtype=np.uint8)[:, None], 3, axis=1), HOT, COLD])
 
 
 @functools.lru_cache(maxsize=1)
@@ -395,18 +410,27 @@ def _scale(data: np.ndarray, threshold, vmax, ext: Extremes | None = None) -> Sc
 
 
 def _colour(anat2d: np.ndarray, map2d: np.ndarray, sc: Scale) -> np.ndarray:
-    rgb = np.repeat(anat2d[:, :, None], 3, axis=2)
+    """The anatomy in grey with the map's painted voxels over it: one lookup in ``_PAINT``
+    (grey levels, then the hot scale, then the cold one) of a code per pixel. The colour
+    index is worked out for every pixel, with the same float32 operations as for the painted
+    ones only, so the painted pixels get the same colours (2.6x faster than indexing the
+    painted pixels out and back, which a first render paid per view)."""
     mag = np.abs(map2d)
     show = mag >= max(sc.threshold, 1e-12)
-    if np.any(show):
-        span = max(sc.vmax - sc.threshold, 1e-12)
-        idx = np.clip((mag[show] - sc.threshold) / span * 255.0, 0, 255).astype(np.uint8)
-        if sc.signed:
-            neg = map2d[show] < 0
-            rgb[show] = np.where(neg[:, None], COLD[idx], HOT[idx])
-        else:
-            rgb[show] = HOT[idx]
-    return rgb
+    if not show.any():
+        return np.repeat(anat2d[:, :, None], 3, axis=2)
+    span = max(sc.vmax - sc.threshold, 1e-12)
+    v = mag - sc.threshold
+    v /= span
+    v *= 255.0
+    np.clip(v, 0, 255, out=v)
+    code = v.astype(np.uint16)
+    code += 256  # the hot scale
+    if sc.signed:
+        code[map2d < 0] += 256  # the cold scale
+    out = anat2d.astype(np.uint16)
+    np.copyto(out, code, where=show)
+    return _PAINT.take(out, axis=0)
 
 
 def _peak_index(data: np.ndarray, ext: Extremes | None = None) -> np.ndarray:
@@ -558,11 +582,28 @@ def ortho_array(img, cut_mm=None, threshold=None, convention="neurological", vma
     return canvas, layout
 
 
-def _encode(bgr: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".png", bgr, PNG_PARAMS)
-    if not ok:
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
+def _png_chunk(kind: bytes, data) -> bytes:
+    return (struct.pack(">I", len(data)) + kind + bytes(data)
+            + struct.pack(">I", zlib.crc32(data, zlib.crc32(kind))))
+
+
+def encode_png(bgr: np.ndarray, level: int = PNG_LEVEL) -> bytes:
+    """A BGR uint8 image (as OpenCV draws it) as an 8-bit RGB PNG: every row with the "Up" filter
+    (the difference to the row above: the views are drawn at 2 px per mm, so every other row
+    becomes zeros), deflated by ISA-L, which releases the GIL while it works."""
+    bgr = np.asarray(bgr)
+    if bgr.dtype != np.uint8 or bgr.ndim != 3 or bgr.shape[2] != 3 or 0 in bgr.shape[:2]:
+        raise ValueError(f"encode_png wants an H x W x 3 uint8 image, not {bgr.dtype} {bgr.shape}")
+    h, w, _ = bgr.shape
+    rgb = cv2.cvtColor(np.ascontiguousarray(bgr), cv2.COLOR_BGR2RGB).reshape(h, w * 3)
+    rows = np.empty((h, 1 + w * 3), dtype=np.uint8)
+    rows[:, 0] = 2  # filter type Up; the first row's "above" is zeros: itself
+    rows[0, 1:] = rgb[0]
+    np.subtract(rgb[1:], rgb[:-1], out=rows[1:, 1:])  # uint8 wraps modulo 256, as PNG wants
+    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)  # 8 bits, truecolour, no interlace
+    return b"".join((_PNG_SIGNATURE, _png_chunk(b"IHDR", header),
+                     _png_chunk(b"IDAT", isal_zlib.compress(rows, level)), _png_chunk(b"IEND", b"")))
+
 
 
 def ortho_png(img, cut_mm=None, threshold=None, convention="neurological", vmax=None, zoom=2,
@@ -584,7 +625,7 @@ def ortho_png(img, cut_mm=None, threshold=None, convention="neurological", vmax=
     >>> png = ortho_png(paint.activation_map({"AIP_L": 1.0}), threshold=0.1)  # doctest: +SKIP
     """
     canvas, _ = ortho_array(img, cut_mm, threshold, convention, vmax, zoom, title, crosshair)
-    return _encode(canvas)
+    return encode_png(canvas)
 
 
 def slice_array(img, view="axial", cut_mm=None, threshold=None, convention="neurological",
@@ -610,7 +651,7 @@ def _resolve_cut(data, view, cut_mm, ext: Extremes | None = None):
 def slice_png(img, view="axial", cut_mm=None, threshold=None, convention="neurological",
               vmax=None, zoom=2, crosshair=True) -> bytes:
     """One view at ``cut_mm`` (mm along the view's axis, or a full x,y,z); PNG bytes."""
-    return _encode(slice_array(img, view, cut_mm, threshold, convention, vmax, zoom, crosshair))
+    return encode_png(slice_array(img, view, cut_mm, threshold, convention, vmax, zoom, crosshair))
 
 
 def mosaic_png(img, view="axial", cuts_mm=None, n_cuts=6, threshold=None,
@@ -641,4 +682,4 @@ def mosaic_png(img, view="axial", cuts_mm=None, n_cuts=6, threshold=None,
     for r, row in enumerate(rows):
         for c, p in enumerate(row):
             canvas[r * h:(r + 1) * h, c * w:(c + 1) * w] = p
-    return _encode(canvas)
+    return encode_png(canvas)
