@@ -38,8 +38,12 @@ from fri_app.store import Store
 # FRI_TRIAL_FN replaces it for tests of the store and executor only (see tests/test_service.py).
 DEFAULT_TRIAL_FN = "fri_app.trial:run_trial"
 RECORD_DT_S = 0.05
-KEY_HOLD_S = 0.15          # how long a key frame stays the newest of its trial
-LIVE_FPS = 40.0            # frames a second each worker sends of the trial it runs, at most
+KEY_HOLD_S = 0.15          # how long a key frame stays the newest of its trial (the stream's)
+# frames a second each worker sends of the trial it runs, at most. A trial runs ~13x faster than
+# real time: its reach and grasp take ~0.2-0.5 s of wall time, so the 3-D scene, which takes up to
+# 25 of them a second (api/scene_routes.LIVE_POSES_PER_S), needs them dense (a frame is a few
+# µs to build and ~30 µs to queue).
+LIVE_FPS = 100.0
 LIVE_QUEUE_FRAMES = 64     # frames waiting for the server's drain thread; more are dropped
 
 
@@ -120,12 +124,18 @@ class FrameSender:
         key = bool(frame.get("key"))
         if not key and now - self.last_s < self.min_dt_s:
             return
-        # A key frame (the visual areas' levels, known only once vision is done) always goes, and
-        # holds the stream for KEY_HOLD_S so the server's newest-frame state keeps it long enough
-        # for a 20 frames/s client to see it (the trial runs many times faster than real time).
-        self.last_s = now + (KEY_HOLD_S if key else 0.0)
+        # A key frame (the visual areas' levels, known only once vision is done) always goes; the
+        # server's live state holds it as the stream's newest for KEY_HOLD_S (LiveState.take_frame)
+        # while the frames after it still reach the 3-D scene (the reach comes right after vision).
+        self.last_s = now
         self._put({"run_id": self.run_id, "index": self.index, "t_s": frame["t_s"],
-                   "areas": frame["areas"], "geoms": frame["geoms"]})
+                   "areas": frame["areas"], "geoms": frame["geoms"], "key": key})
+
+    def ended(self) -> None:
+        """The simulation is over (``fri_app.trial`` says so before building the result): the
+        server stops showing the trial as running, so a viewer moves on without waiting for the
+        result to be built, sent and stored (~0.1 s, in which the next trial is already moving)."""
+        self._put({"run_id": self.run_id, "index": self.index, "t_s": None, "end": True})
 
     def _put(self, msg: dict) -> None:
         try:
@@ -500,12 +510,22 @@ class LiveState:
 
     def take_frame(self, msg: dict) -> dict | None:
         """Keep a running trial's newest frame; returns its entry (None for a late frame, or for a
-        trial's start message: ``t_s`` None, no sample yet)."""
+        trial's start message: ``t_s`` None, no sample yet).
+
+        A key frame (``"key": true``: the first after vision, the only one with the visual areas'
+        levels) stays the trial's newest for :data:`KEY_HOLD_S`, long enough for a 20 frames/s
+        client to see it (the trial runs many times faster than real time); the frames that come
+        meanwhile are still returned, for the listeners (the 3-D scene), but not kept."""
         index = int(msg["index"])
         areas = dict(msg.get("areas") or {})
         now = time.monotonic()
         with self._lock:
             if index in self._ended:
+                return None
+            if msg.get("end"):  # its simulation is over: no longer running (see FrameSender.ended)
+                self._ended.add(index)
+                self._running.pop(index, None)
+                self.changed_s = now
                 return None
             entry = self._running.get(index)
             if entry is None:
@@ -516,11 +536,18 @@ class LiveState:
             if msg.get("t_s") is None:
                 self.changed_s = now
                 return None
+            key = bool(msg.get("key"))
+            held = not key and entry.get("held_until_s", 0.0) > now
             entry = dict(entry, t_s=float(msg["t_s"]), areas=areas, geoms=msg.get("geoms") or {},
                          updated_s=now, frames=entry["frames"] + 1,
-                         peak=max([entry["peak"], *(float(v) for v in areas.values())]))
-            self._running[index] = entry  # replaced whole: readers never see a half-written one
+                         peak=max([entry["peak"], *(float(v) for v in areas.values())]),
+                         held_until_s=now + KEY_HOLD_S if key else 0.0)
             self.frames_received += 1
+            if held:  # the key frame stays the newest; this one's count and peak still go in
+                kept = self._running[index]
+                self._running[index] = dict(kept, frames=entry["frames"], peak=entry["peak"])
+                return entry
+            self._running[index] = entry  # replaced whole: readers never see a half-written one
             self.changed_s = now
             return entry
 

@@ -107,6 +107,18 @@ class TrialInputs:
 FRAME_SINKS: list[Any] = []
 
 
+def _frames_ended() -> None:
+    """Tell the live sinks that have an ``ended()`` that the simulation is over (no sample comes
+    after): a viewer can move on to another trial before this one's result is built and stored."""
+    for sink in list(FRAME_SINKS):
+        ended = getattr(sink, "ended", None)
+        if ended is not None:
+            try:
+                ended()
+            except Exception:  # noqa: BLE001 — a viewer's trouble is never the trial's
+                pass
+
+
 class Recorder:
     """Samples module levels, area levels and geom poses at a fixed step of simulated time."""
 
@@ -351,6 +363,7 @@ def run_trial(inputs: TrialInputs, record_dt_s: float = 0.05, out_dir: str | Pat
             # trial fails; bad user input was refused before the body was built.
             trial.outcome.update(success=False, failure="motor-error", detail=str(exc))
             trial.event("done", reason="motor-error")
+        _frames_ended()
         seen = trial.seen or {}
         for key in SEE_FIELDS:
             result[key] = seen.get(key)

@@ -21,7 +21,8 @@ import httpx
 import pytest
 
 from fri_app import protocol
-from fri_app.runner import (DEFAULT_TRIAL_FN, FrameSender, LiveState, execute_trial, trial_digest)
+from fri_app.runner import (DEFAULT_TRIAL_FN, KEY_HOLD_S, FrameSender, LiveState, execute_trial,
+                             trial_digest)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -212,13 +213,32 @@ def test_frame_sender_is_listed_while_attached_and_throttles_itself():
     assert [m["t_s"] for m in q] == sorted(m["t_s"] for m in q)
 
 
-def test_a_key_frame_always_goes_and_holds_the_stream():
+def test_a_key_frame_always_goes_and_the_live_state_holds_it_for_the_stream():
     q = _ListQueue()
     sender = FrameSender(q, "0123456789ab", 0, fps=25.0)
     sender({"t_s": 0.0, "areas": {}, "geoms": {}})
     sender({"t_s": 0.05, "areas": {"V1_L": 0.8}, "geoms": {}, "key": True})  # within 40 ms: still sent
-    sender({"t_s": 0.10, "areas": {}, "geoms": {}})  # held back: the key frame stays the newest
-    assert [m["t_s"] for m in q] == [0.0, 0.05]
+    sender({"t_s": 0.10, "areas": {}, "geoms": {}})  # within 40 ms of the key frame: throttled
+    time.sleep(0.045)
+    sender({"t_s": 0.15, "areas": {"V1_L": 0.1}, "geoms": {"hand": [0.1] * 7}})  # the reach: sent
+    assert [(m["t_s"], m["key"]) for m in q] == [(0.0, False), (0.05, True), (0.15, False)]
+    # the server: the key frame stays the stream's newest for KEY_HOLD_S, the frame after it
+    # still goes to the listeners (the 3-D scene) and counts
+    st = LiveState(1)
+    for m in q:
+        got = st.take_frame(m)
+        assert got is not None and got["t_s"] == m["t_s"]  # every frame reaches the listeners
+    kept = st.running_trial(0)
+    assert kept["t_s"] == 0.05 and kept["areas"] == {"V1_L": 0.8} and kept["frames"] == 3
+    assert kept["peak"] == pytest.approx(0.8)
+    time.sleep(KEY_HOLD_S + 0.02)
+    st.take_frame({"index": 0, "t_s": 0.2, "areas": {"V1_L": 0.05}, "geoms": {}, "key": False})
+    assert st.running_trial(0)["t_s"] == 0.2 and st.running_trial(0)["frames"] == 4
+    # the simulation is over (the trial says so before its result is built): no longer running
+    sender.ended()
+    assert q[-1] == {"run_id": "0123456789ab", "index": 0, "t_s": None, "end": True}
+    assert st.take_frame(q[-1]) is None and st.running() == [] and st.running_trial(0) is None
+    assert st.take_frame({"index": 0, "t_s": 0.25, "areas": {}, "geoms": {}}) is None  # late
 
 
 def test_without_streamed_frames_the_stream_says_replay(tmp_path, monkeypatch):

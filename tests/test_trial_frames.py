@@ -5,12 +5,23 @@ from fri_app import trial
 
 def test_frame_sink_sees_every_sample_and_the_last_one_matches_the_series():
     frames = []
-    trial.FRAME_SINKS.append(frames.append)
+
+    class Sink:
+        def __call__(self, frame):
+            frames.append(frame)
+
+        def ended(self):  # the simulation is over: told once, after the last sample
+            frames.append("ended")
+
+    sink = Sink()
+    trial.FRAME_SINKS.append(sink)
     try:
         r = trial.run_trial(trial.TrialInputs(object="box:60x40x90", distance_mm=600, slant_deg=30,
                                               view_deg=30, task="precision", seed=1))
     finally:
-        trial.FRAME_SINKS.remove(frames.append)
+        trial.FRAME_SINKS.remove(sink)
+    assert frames[-1] == "ended" and frames.count("ended") == 1
+    frames.pop()
     ts = r["timeseries"]
     assert [f["t_s"] for f in frames] == ts["t_s"]
     # Levels after vision are final when sampled (vision's are filled in backwards later).

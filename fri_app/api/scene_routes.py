@@ -39,7 +39,7 @@ DEFAULT_OBJECT = "box:60x60x120"
 PNG_CACHE = 1500              # rendered activation slices (~30 kB each): a live trial loops, so
                               # after its first pass every frame comes from here
 TRAJECTORY_CACHE = 32         # trials whose trajectory stays in memory
-LIVE_POSES_PER_S = 25.0       # poses a second the scene takes from a running trial, at most
+LIVE_POSES_PER_S = 30.0       # poses a second the scene takes from a running trial, at most
                               # (a browser without a GPU draws each pose on the simulation's CPUs)
 RUN_ID_PATTERN = "^[0-9a-f]{12}$"
 MapName = Query(..., min_length=1, max_length=220,
