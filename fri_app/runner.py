@@ -507,6 +507,7 @@ class LiveState:
         self._lock = threading.Lock()
         self._running: dict[int, dict] = {}  # index -> newest frame and when it started
         self._ended: set[int] = set()        # finished trials: a frame still in the queue is late
+        self._finishing: dict[int, dict] = {}  # simulated, not stored yet: the last frame
 
     def take_frame(self, msg: dict) -> dict | None:
         """Keep a running trial's newest frame; returns its entry (None for a late frame, or for a
@@ -524,7 +525,9 @@ class LiveState:
                 return None
             if msg.get("end"):  # its simulation is over: no longer running (see FrameSender.ended)
                 self._ended.add(index)
-                self._running.pop(index, None)
+                last = self._running.pop(index, None)
+                if last is not None and last["frames"] > 0:
+                    self._finishing[index] = last
                 self.changed_s = now
                 return None
             entry = self._running.get(index)
@@ -555,17 +558,25 @@ class LiveState:
         with self._lock:
             self._ended.add(int(index))
             self._running.pop(int(index), None)
+            self._finishing.pop(int(index), None)
 
     def end_all(self) -> None:
         with self._lock:
             self._ended.update(self._running)
             self._running.clear()
+            self._finishing.clear()
 
     def running(self) -> list[dict]:
         """The trials running now, the earliest started first (it stays first until it ends);
         ``frames`` is 0 (and ``t_s`` None) for one that has not taken its first sample yet."""
         with self._lock:
             return sorted(self._running.values(), key=lambda e: (e["started_s"], e["index"]))
+
+    def finishing_trial(self, index: int) -> dict | None:
+        """Trial ``index``'s last frame between the end of its simulation and its result being
+        stored (~0.1 s): neither running nor stored, it can still be shown."""
+        with self._lock:
+            return self._finishing.get(int(index))
 
     def running_trial(self, index: int) -> dict | None:
         """Trial ``index``'s newest frame while it runs (None before its first sample, or after)."""

@@ -239,6 +239,9 @@ def test_a_key_frame_always_goes_and_the_live_state_holds_it_for_the_stream():
     assert q[-1] == {"run_id": "0123456789ab", "index": 0, "t_s": None, "end": True}
     assert st.take_frame(q[-1]) is None and st.running() == [] and st.running_trial(0) is None
     assert st.take_frame({"index": 0, "t_s": 0.25, "areas": {}, "geoms": {}}) is None  # late
+    assert st.finishing_trial(0)["t_s"] == 0.2  # shown as it ended until its result is stored
+    st.end_trial(0)
+    assert st.finishing_trial(0) is None
 
 
 def test_without_streamed_frames_the_stream_says_replay(tmp_path, monkeypatch):

@@ -254,6 +254,13 @@ def running_entry(service, run_id: str, index: int) -> dict | None:
     return getter(index) if getter is not None else None
 
 
+def _finishing_entry(service, run_id: str, index: int) -> dict | None:
+    """The last frame of a trial whose simulation is over but whose result is not stored yet."""
+    live = service.live(run_id) if service is not None and hasattr(service, "live") else None
+    getter = getattr(live, "finishing_trial", None)
+    return getter(index) if getter is not None else None
+
+
 def _live_source(run_id: str, entry: dict) -> dict:
     return {"kind": "running", "run": run_id, "trial": entry["index"], "condition": entry.get("condition")}
 
@@ -319,10 +326,11 @@ def show_trial(store, state: SceneState, run_id: str, index: int, t_s: float, se
     try:
         record = _trial_record(store, state, run_id, index)
     except NotFound:
-        entry = running_entry(service, run_id, index)  # it may have started meanwhile
-        if entry is None:
-            raise
-        return show_running(state, run_id, index, entry)
+        # it may have started meanwhile, or have just finished its simulation (not stored yet)
+        entry = running_entry(service, run_id, index) or _finishing_entry(service, run_id, index)
+        if entry is not None:
+            return show_running(state, run_id, index, entry)
+        record = _trial_record(store, state, run_id, index)  # stored meanwhile, or really not there
     mirror = state.get_mirror()
     with state.lock:
         state.following = None
