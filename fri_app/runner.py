@@ -129,7 +129,8 @@ class FrameSender:
         # while the frames after it still reach the 3-D scene (the reach comes right after vision).
         self.last_s = now
         self._put({"run_id": self.run_id, "index": self.index, "t_s": frame["t_s"],
-                   "areas": frame["areas"], "geoms": frame["geoms"], "key": key})
+                   "areas": frame["areas"], "geoms": frame["geoms"], "key": key,
+                   "contacts": frame.get("contacts") or []})
 
     def ended(self) -> None:
         """The simulation is over (``fri_app.trial`` says so before building the result): the
@@ -542,6 +543,7 @@ class LiveState:
             key = bool(msg.get("key"))
             held = not key and entry.get("held_until_s", 0.0) > now
             entry = dict(entry, t_s=float(msg["t_s"]), areas=areas, geoms=msg.get("geoms") or {},
+                         contacts=msg.get("contacts") or [],
                          updated_s=now, frames=entry["frames"] + 1,
                          peak=max([entry["peak"], *(float(v) for v in areas.values())]),
                          held_until_s=now + KEY_HOLD_S if key else 0.0)

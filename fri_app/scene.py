@@ -331,11 +331,12 @@ class SceneMirror:
         self.source = {"kind": "live"}
 
     def show_live(self, poses: dict[str, "np.ndarray | list[float]"], t_s: float,
-                  source: dict | None = None) -> dict:
-        """Follow a running trial: pose the geoms as in its newest streamed frame.
+                  source: dict | None = None, contacts: list[dict] | None = None) -> dict:
+        """Follow a running trial: pose the geoms as in its newest streamed frame, and tint the
+        geoms its contact events so far touched (``contacts``: the trial's ``contact`` events, as
+        a stored trial's are tinted by :meth:`seek`).
 
-        A stored trajectory shown before is dropped (``seek`` needs a new ``load_trajectory``) and
-        its contact tints cleared; a streamed frame carries poses only, so no contacts are drawn.
+        A stored trajectory shown before is dropped (``seek`` needs a new ``load_trajectory``).
         """
         source = dict(source or {"kind": "running"})
         with self._lock:
@@ -343,19 +344,28 @@ class SceneMirror:
                 self._trajectory = None
                 self._times = np.zeros(0)
                 self._contact_times = []
-                with self._server.atomic():
-                    for view in self.geoms.values():
-                        if view.kind != "plane" and tuple(view.handle.color) != tuple(view.color):
-                            view.handle.color = view.color
+                with self._server.atomic():  # (its tints are redone below)
                     for marker in self._contact_markers:
                         marker.visible = False
             if source != self.source:
                 self.live_frames = 0
+            touched = set()
+            for event in contacts or []:
+                if isinstance(event, dict):
+                    touched.update(contact_geoms(event, list(self.geoms)))
+            with self._server.atomic():
+                for name, view in self.geoms.items():
+                    if view.kind == "plane":
+                        continue
+                    want = CONTACT_COLOR if name in touched else view.color
+                    if tuple(view.handle.color) != tuple(want):
+                        view.handle.color = want
             self.set_poses(poses)
             self.t_s = float(t_s)
             self.source = source
             self.live_frames += 1
-            return {"t_s": self.t_s, "frame": self.live_frames - 1, "frames": self.live_frames, "contacts": []}
+            return {"t_s": self.t_s, "frame": self.live_frames - 1, "frames": self.live_frames,
+                    "contacts": sorted(touched)}
 
     def load_trajectory(self, trajectory: dict, events: list[dict] | None = None,
                         source: dict | None = None) -> None:

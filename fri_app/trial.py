@@ -136,6 +136,7 @@ class Recorder:
         self.pending_vision: list[int] = []  # sample indices taken while the visual brain worked
         self._members: dict[str, list[str]] | None = None
         self.key_next = False  # the next sample is a key frame for live viewers (FRAME_SINKS)
+        self.events: list[dict] = []  # the trial's events (set by run_trial): contacts for live viewers
         self.in_vision = False
 
     def set(self, module: str, record: ActivationRecord | None) -> None:
@@ -170,7 +171,8 @@ class Recorder:
             self.pending_vision.append(len(self.t_s) - 1)
         if FRAME_SINKS:
             frame = {"t_s": self.t_s[-1], "areas": self.current_areas(),
-                     "geoms": {g: poses[-1] for g, poses in self.geoms.items()}, "key": self.key_next}
+                     "geoms": {g: poses[-1] for g, poses in self.geoms.items()}, "key": self.key_next,
+                     "contacts": [e for e in self.events if e.get("event") == "contact"]}
             self.key_next = False
             for sink in FRAME_SINKS:
                 sink(frame)
@@ -351,6 +353,7 @@ def run_trial(inputs: TrialInputs, record_dt_s: float = 0.05, out_dir: str | Pat
     rec = Recorder(connectome, sim, record_dt_s)
     sim.add_observer(rec, every_s=record_dt_s)
     trial = _Trial(sim, circuit, rec, inputs)
+    rec.events = trial.events  # the same list: a live frame carries the contacts felt so far
     result: dict[str, Any] = {}
     try:
         try:

@@ -131,3 +131,21 @@ def test_contact_events_of_the_trial_runner_name_fingers_and_palm(model, mirror)
     palm = contact_geoms({"event": "contact", "fingers": [], "palm": True}, names)
     assert "palm_geom" in palm and "palm_cushion" in palm  # the cushion carries the palm's array
     assert contact_geoms({"event": "contact"}, names) == []
+
+
+def test_a_followed_running_trial_tints_the_contacts_it_has_felt(model, mirror):
+    """A streamed frame carries the running trial's contact events so far: the live scene tints
+    the geoms they touched, as a stored trial's are tinted by seek, and clears them when a frame
+    has none (the next trial)."""
+    traj = recorded_trajectory(model)
+    poses = {name: rows[0] for name, rows in traj["geoms"].items()}
+    original = tuple(mirror.geoms["f2_pad"].color)
+    out = mirror.show_live(poses, 1.0, source={"kind": "running", "run": "r", "trial": 0})
+    assert out["contacts"] == [] and tuple(mirror.geoms["f2_pad"].handle.color) == original
+    felt = [{"t_s": 3.7, "event": "contact", "fingers": ["f2"], "palm": False}]
+    out = mirror.show_live(poses, 3.8, source={"kind": "running", "run": "r", "trial": 0}, contacts=felt)
+    assert "f2_pad" in out["contacts"] and "object_geom" in out["contacts"]
+    assert tuple(mirror.geoms["f2_pad"].handle.color) != original
+    assert tuple(mirror.geoms["f1_pad"].handle.color) == tuple(mirror.geoms["f1_pad"].color)
+    mirror.show_live(poses, 0.0, source={"kind": "running", "run": "r", "trial": 1}, contacts=[])
+    assert tuple(mirror.geoms["f2_pad"].handle.color) == original

@@ -33,4 +33,8 @@ def test_frame_sink_sees_every_sample_and_the_last_one_matches_the_series():
     keys = [f for f in frames if f["key"]]
     assert len(keys) == 1 and keys[0]["areas"]["V1_L"] > 0.0
     assert all(f["areas"]["V1_L"] == 0.0 for f in frames if f["t_s"] < keys[0]["t_s"])
+    # each frame carries the contacts felt so far: none before the first, all of them at the end
+    contacts = [e for e in r["events"] if e["event"] == "contact"]
+    assert contacts and frames[-1]["contacts"] == contacts
+    assert all(f["contacts"] == [] for f in frames if f["t_s"] < contacts[0]["t_s"] - 1e-9)
     assert not trial.FRAME_SINKS

@@ -279,7 +279,8 @@ def show_running(state: SceneState, run_id: str, index: int, entry: dict) -> dic
             frame = {"t_s": mirror.t_s, "frame": mirror.live_frames - 1, "frames": mirror.live_frames,
                      "contacts": []}
         else:
-            frame = mirror.show_live(entry["geoms"], entry["t_s"], source=_live_source(run_id, entry))
+            frame = mirror.show_live(entry["geoms"], entry["t_s"], source=_live_source(run_id, entry),
+                                     contacts=entry.get("contacts"))
     return {"run": run_id, "trial": index, "duration_s": frame["t_s"], **frame, "running": True}
 
 
@@ -311,7 +312,8 @@ def follow_frame(state: SceneState, run_id: str, index: int, entry: dict, servic
         return
     try:
         if state.following == (run_id, index) and state.shown == (run_id, index, "running"):
-            state.mirror.show_live(entry["geoms"], entry["t_s"], source=_live_source(run_id, entry))
+            state.mirror.show_live(entry["geoms"], entry["t_s"], source=_live_source(run_id, entry),
+                                   contacts=entry.get("contacts"))
             state.followed_s = now
     finally:
         state.lock.release()
@@ -573,9 +575,13 @@ async def trial_activation(request: Request, run_id: str = RunId, index: int = P
             return Response(png, media_type="image/png",
                             headers={"Cache-Control": "private, max-age=60", "X-Fri-T-S": f"{t_frame:.3f}"})
         except NotFound:
-            entry = running_entry(service, run_id, index)  # it may have started meanwhile
+            # it may have started meanwhile, or just finished its simulation (not stored yet)
+            entry = running_entry(service, run_id, index) or _finishing_entry(service, run_id, index)
             if entry is None:
-                raise
+                png, t_frame = await run_in_threadpool(trial_activation_png, store, state, run_id, index, t,
+                                                       view, cut, threshold, convention, xyz_mm)
+                return Response(png, media_type="image/png",  # stored meanwhile (or a real 404)
+                                headers={"Cache-Control": "private, max-age=60", "X-Fri-T-S": f"{t_frame:.3f}"})
     # A running trial: its newest frame (the live stream's), never cached: the stored trial differs
     # (the visual areas' levels are written back into the samples taken while they worked).
     png = await run_in_threadpool(running_activation_png, state, run_id, entry, view, cut, threshold,
