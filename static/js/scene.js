@@ -3,7 +3,7 @@
 // (POST /api/scene/show). Newest request wins: a slow answer never queues seeks behind it.
 import { get, post } from "./api.js";
 
-const MAX_SEEKS_PER_S = 12;
+const MAX_SEEKS_PER_S = 20;  // as many as ▶ steps a second: a seek costs the server ~5 ms
 const SOFTWARE_DPR = 0.5;
 
 // Is WebGL drawn in software here (SwiftShader, llvmpipe, or no WebGL at all)?
