@@ -8,6 +8,7 @@ the same files (:func:`export_files`).
 """
 from __future__ import annotations
 
+import atexit
 import concurrent.futures as cf
 import csv
 import functools
@@ -636,6 +637,8 @@ class _PreparedMaps:
         self._jobs: queue.Queue = queue.Queue()
         self._scheduled: OrderedDict[tuple, None] = OrderedDict()
         self._worker: threading.Thread | None = None
+        self._stopping = threading.Event()
+        self._atexit = False
         # (store, run, scan time) -> the BOLD scan's 1 mm extremes (tiny: a scan is then
         # prepared in ~3 ms, bold_at and the weights; its coarse data only while drawn)
         self.scan_extremes: OrderedDict[tuple, Any] = OrderedDict()
@@ -692,13 +695,29 @@ class _PreparedMaps:
                 self._worker = threading.Thread(target=self._work, name="fri-prepare-maps",
                                                 daemon=True)
                 self._worker.start()
+                if not self._atexit:
+                    atexit.register(self.stop)
+                    self._atexit = True
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Let the background preparation finish the step it is in and end (at exit: a daemon
+        thread still inside numpy's C++ code when the interpreter goes down can abort the whole
+        process with "terminate called without an active exception" — `fri run` did once)."""
+        self._stopping.set()
+        worker = self._worker
+        if worker is not None and worker.is_alive() and worker is not threading.current_thread():
+            self._jobs.put(None)
+            worker.join(timeout_s)
 
     def _work(self) -> None:
         from fri_app.brain_atlas import render
 
         render._anatomy_u8()  # once per process: the first drawing would pay it otherwise
-        while True:
-            store, run_id, images = self._jobs.get()
+        while not self._stopping.is_set():
+            job = self._jobs.get()
+            if job is None or self._stopping.is_set():
+                return
+            store, run_id, images = job
             res = CACHE.peek(run_id)  # never analyse a run again just to prepare its maps
             if res is None:
                 continue
@@ -710,6 +729,8 @@ class _PreparedMaps:
             fresh = bool(images)
             run_key = (str(store.path), run_id)
             for name in [*sorted(_get(res, "maps") or {}), "bold"]:
+                if self._stopping.is_set():
+                    return
                 img = images.pop(name, None)  # freed as soon as it is prepared
                 if fresh:
                     with self._lock:
@@ -724,7 +745,7 @@ class _PreparedMaps:
                     continue
             images.clear()
             for t_s in times:  # then every scan's extremes
-                if not threading.main_thread().is_alive():
+                if self._stopping.is_set() or not threading.main_thread().is_alive():
                     return  # the process is exiting (e.g. `fri run` after its export)
                 try:
                     self._scan_extremes(store, run_id, float(t_s), res)

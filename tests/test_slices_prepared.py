@@ -287,3 +287,18 @@ def test_the_servers_drawings_are_first_come_first_served_and_shared(analysed, m
     assert not cache._pending and not cache._keys
     with pytest.raises(UserError):  # a bad request fails before anything is queued
         results.slice_future(store, run_id, name, "axial", "1,2")
+
+
+def test_the_background_preparation_stops_when_asked(analysed):
+    """At exit (atexit) the preparing thread finishes its step and ends, so no daemon thread is
+    inside native code while the interpreter goes down."""
+    store, run_id = analysed
+    results.CACHE.get(store, run_id)  # the run's analysis in memory: there is work to do
+    maps = results._PreparedMaps(budget_bytes=64 * 2**20)
+    maps.schedule(store, run_id)
+    worker = maps._worker
+    assert worker is not None and worker.is_alive()
+    t0 = time.time()
+    maps.stop()
+    assert not worker.is_alive() and time.time() - t0 < 10
+    maps.stop()  # twice is harmless
