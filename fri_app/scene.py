@@ -353,13 +353,7 @@ class SceneMirror:
             for event in contacts or []:
                 if isinstance(event, dict):
                     touched.update(contact_geoms(event, list(self.geoms)))
-            with self._server.atomic():
-                for name, view in self.geoms.items():
-                    if view.kind == "plane":
-                        continue
-                    want = CONTACT_COLOR if name in touched else view.color
-                    if tuple(view.handle.color) != tuple(want):
-                        view.handle.color = want
+            self._tint(touched)
             self.set_poses(poses)
             self.t_s = float(t_s)
             self.source = source
@@ -402,6 +396,17 @@ class SceneMirror:
             raise UserError("no trajectory loaded")
         return int(np.clip(np.searchsorted(self._times, t_s, side="right") - 1, 0, self._times.size - 1))
 
+    def _tint(self, touched: set[str]) -> None:
+        """Geoms in ``touched`` in the contact colour, every other one in its own (caller holds
+        the lock)."""
+        with self._server.atomic():
+            for name, view in self.geoms.items():
+                if view.kind == "plane":
+                    continue
+                want = CONTACT_COLOR if name in touched else view.color
+                if tuple(view.handle.color) != tuple(want):
+                    view.handle.color = want
+
     def seek(self, t_s: float) -> dict:
         """Show the recorded frame at `t_s`; geoms touched by a contact event so far are tinted."""
         if not np.isfinite(t_s):
@@ -413,13 +418,7 @@ class SceneMirror:
             for t_contact, geoms in self._contact_times:
                 if t_contact <= self._times[k]:
                     touched.update(geoms)
-            with self._server.atomic():
-                for name, view in self.geoms.items():
-                    if view.kind == "plane":
-                        continue
-                    want = CONTACT_COLOR if name in touched else view.color
-                    if tuple(view.handle.color) != tuple(want):
-                        view.handle.color = want
+            self._tint(touched)
             self.t_s = float(self._times[k])
             return {"t_s": self.t_s, "frame": k, "frames": int(self._times.size), "contacts": sorted(touched)}
 

@@ -247,17 +247,11 @@ def _model_for(state: SceneState, object_spec: str | None):
         return state.models[spec_text]
 
 
-def running_entry(service, run_id: str, index: int) -> dict | None:
-    """The newest streamed frame of trial ``index`` of ``run_id`` if it is running now."""
+def running_entry(service, run_id: str, index: int, which: str = "running_trial") -> dict | None:
+    """The newest streamed frame of trial ``index`` of ``run_id`` if it is running now
+    (``which="finishing_trial"``: its last one if its simulation is over but it is not stored)."""
     live = service.live(run_id) if service is not None and hasattr(service, "live") else None
-    getter = getattr(live, "running_trial", None)
-    return getter(index) if getter is not None else None
-
-
-def _finishing_entry(service, run_id: str, index: int) -> dict | None:
-    """The last frame of a trial whose simulation is over but whose result is not stored yet."""
-    live = service.live(run_id) if service is not None and hasattr(service, "live") else None
-    getter = getattr(live, "finishing_trial", None)
+    getter = getattr(live, which, None)
     return getter(index) if getter is not None else None
 
 
@@ -329,7 +323,8 @@ def show_trial(store, state: SceneState, run_id: str, index: int, t_s: float, se
         record = _trial_record(store, state, run_id, index)
     except NotFound:
         # it may have started meanwhile, or have just finished its simulation (not stored yet)
-        entry = running_entry(service, run_id, index) or _finishing_entry(service, run_id, index)
+        entry = (running_entry(service, run_id, index)
+                 or running_entry(service, run_id, index, "finishing_trial"))
         if entry is not None:
             return show_running(state, run_id, index, entry)
         record = _trial_record(store, state, run_id, index)  # stored meanwhile, or really not there
@@ -576,7 +571,8 @@ async def trial_activation(request: Request, run_id: str = RunId, index: int = P
                             headers={"Cache-Control": "private, max-age=60", "X-Fri-T-S": f"{t_frame:.3f}"})
         except NotFound:
             # it may have started meanwhile, or just finished its simulation (not stored yet)
-            entry = running_entry(service, run_id, index) or _finishing_entry(service, run_id, index)
+            entry = (running_entry(service, run_id, index)
+                 or running_entry(service, run_id, index, "finishing_trial"))
             if entry is None:
                 png, t_frame = await run_in_threadpool(trial_activation_png, store, state, run_id, index, t,
                                                        view, cut, threshold, convention, xyz_mm)
