@@ -176,7 +176,7 @@ def _httpx_clients(url: str, pid: int, run_id: str, clients: int, requests_per_c
             "p50_ms": round(1000 * q[49], 1), "p95_ms": round(1000 * q[94], 1),
             "max_ms": round(1000 * max(lat), 1), "throughput_rps": round(len(lat) / wall, 1),
             "server_cpu_ms_per_request": round(1000 * cpu / len(lat), 2),
-            "rss_mb": _rss_mb(pid), "uptime": _uptime()}
+            "rss_mb": _rss_mb(pid), "children_rss_mb": _children_rss_mb(pid), "uptime": _uptime()}
 
 
 def _curl_clients(url: str, pid: int, run_id: str, clients: int, requests_per_client: int) -> dict:
@@ -214,7 +214,8 @@ def _curl_clients(url: str, pid: int, run_id: str, clients: int, requests_per_cl
             "p50_ms": round(1000 * q[49], 1), "p95_ms": round(1000 * q[94], 1),
             "max_ms": round(1000 * max(times), 1), "throughput_rps": round(len(times) / wall, 1),
             "server_cpu_ms_per_request": round(1000 * cpu / len(times), 2),
-            "client_cpu_s": round(client_cpu, 3), "rss_mb": _rss_mb(pid), "uptime": _uptime()}
+            "client_cpu_s": round(client_cpu, 3), "rss_mb": _rss_mb(pid),
+            "children_rss_mb": _children_rss_mb(pid), "uptime": _uptime()}
 
 
 def bench_slices(url: str, pid: int, run_ids: list[str], clients: int, requests_per_client: int) -> dict:
@@ -229,12 +230,26 @@ def bench_slices(url: str, pid: int, run_ids: list[str], clients: int, requests_
     return out
 
 
+DRAW_PROCESSES: int | None = None  # --draw-processes: passed to fri serve (None: its default)
+
+
+def _children_rss_mb(pid: int) -> dict:
+    """The server's child processes (trial workers, slice drawers): how many, and their RSS."""
+    try:
+        kids = [int(k) for k in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return {}
+    rss = [_rss_mb(k).get("VmRSS", 0.0) for k in kids if Path(f"/proc/{k}").exists()]
+    return {"processes": len(rss), "VmRSS_total": round(sum(rss), 1)}
+
+
 def _start_server(workers: int, env: dict | None = None):
     data = Path(tempfile.mkdtemp(prefix="fri-bench-serve-"))
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
+    extra = [] if DRAW_PROCESSES is None else ["--draw-processes", str(DRAW_PROCESSES)]
     proc = subprocess.Popen([sys.executable, "-m", "fri_app.cli", "serve", "--port", str(port), "--data",
-                             str(data), "--workers", str(workers)], cwd=REPO, start_new_session=True,
+                             str(data), "--workers", str(workers), *extra], cwd=REPO, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env={**os.environ, **(env or {})})
     for _ in range(300):
@@ -320,8 +335,12 @@ def main() -> None:
     ap.add_argument("--skip-server", action="store_true")
     ap.add_argument("--slices-only", action="store_true",
                     help="only the slice latencies, on runs of the tiny stand-in trial (~1 min)")
+    ap.add_argument("--draw-processes", type=int, default=None,
+                    help="fri serve --draw-processes (default: fri serve's own, 2)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    global DRAW_PROCESSES
+    DRAW_PROCESSES = args.draw_processes
     res = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "cpus": os.cpu_count(),
            "command": " ".join(["bench/bench_service.py", *sys.argv[1:]]),
            "load_avg_at_start": [round(x, 2) for x in os.getloadavg()], "uptime_at_start": _uptime()}

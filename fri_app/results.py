@@ -16,8 +16,10 @@ import gzip
 import io
 import json
 import math
+import logging
 import queue
 import re
+import signal
 import threading
 import zipfile
 from collections import OrderedDict
@@ -27,6 +29,8 @@ import numpy as np
 
 from fri_app.errors import NotFound, UserError
 from fri_app.store import Store
+
+log = logging.getLogger(__name__)
 
 MAP_NAME_RE = re.compile(r"^(activation:[A-Za-z][A-Za-z0-9_]{0,31}|bold|[tz]:[A-Za-z0-9_ .*+-]{1,200})$")
 VIEWS = ("sagittal", "coronal", "axial", "ortho")
@@ -808,6 +812,171 @@ def _prepared_map(store: Store, run_id: str, name: str, t_s, background: bool = 
                         planes=name == "bold", background=background, extremes=extremes)
 
 
+def _drawer_main(conn) -> None:
+    """A drawing process: the anatomy once, then (planes, view, cut, threshold, convention) in,
+    ("ok", PNG) or ("error", text) out, until the server closes the pipe. Ctrl-C is the
+    server's to handle (it stops its drawers), not each drawer's to print."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from fri_app.brain_atlas import render
+
+    render._anatomy_u8()
+    conn.send(("ready", None))
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            conn.send(("ok", render.view_png(*job)))
+        except Exception as exc:  # noqa: BLE001 — the server draws it itself and reports it
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+class _DrawError(Exception):
+    """A drawing failed inside a (healthy) drawing process."""
+
+
+class _Drawer:
+    """One drawing process and the pipe to it."""
+
+    def __init__(self) -> None:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        self.conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_drawer_main, args=(child,), name="fri-drawer",
+                                   daemon=True)
+        self.process.start()
+        child.close()
+        self.ready = False
+
+    def is_ready(self) -> bool:
+        """Whether the process is up (its first message, once its anatomy is loaded)."""
+        if not self.ready and self.conn.poll(0):
+            self.ready = self.conn.recv()[0] == "ready"
+        return self.ready
+
+    def draw(self, job: tuple, timeout_s: float) -> bytes:
+        self.conn.send(job)
+        if not self.conn.poll(timeout_s):
+            raise TimeoutError(f"no drawing after {timeout_s:.0f} s")
+        kind, value = self.conn.recv()
+        if kind != "ok":
+            raise _DrawError(value)
+        return value
+
+    def stop(self) -> None:
+        self.conn.close()  # the process sees EOF and ends
+        self.process.join(2)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(2)
+
+
+class _DrawProcesses:
+    """The server's slices drawn in ``n`` other processes: a drawing thread (see
+    :class:`_PngCache`) cuts out of the prepared map only what the view reads
+    (``render.planes_for``: a plane, a piece of the box, the two coarse scan planes; ~0.1-0.3 ms,
+    the maps stay in the server), sends it down a pipe to an idle drawing process and waits,
+    without the GIL, for the PNG (``render.view_png`` there: the same code as in the server, so
+    the same bytes).
+
+    Why: a first render held the server's GIL for most of its ~1.8 ms of Python and numpy, and
+    the event loop needs the same GIL for every request, so with 20 clients the first renders
+    queued behind each other and behind the requests. One pipe per process, not a
+    ProcessPoolExecutor: its feeder and manager threads cost the server ~1 ms of GIL per job.
+
+    A drawer that fails (killed, out of memory, stuck past ``timeout_s``) fails no request: that
+    slice is drawn in the server and the drawer is replaced."""
+
+    def __init__(self, n: int, timeout_s: float = 30.0) -> None:
+        self.n = n
+        self.timeout_s = timeout_s
+        self._idle: queue.SimpleQueue = queue.SimpleQueue()
+        self._all: list[_Drawer] = []
+        self._lock = threading.Lock()
+        self._stopped = False
+        self.replaced = 0
+        for _ in range(n):
+            self._add()
+
+    def _add(self) -> None:
+        drawer = _Drawer()
+        with self._lock:
+            if self._stopped:
+                drawer.stop()
+                return
+            self._all.append(drawer)
+        self._idle.put(drawer)
+
+    def pids(self) -> list[int]:
+        with self._lock:
+            return [d.process.pid for d in self._all]
+
+    def draw(self, img, view: str, cut, threshold, convention) -> bytes:
+        from fri_app.brain_atlas import render
+
+        planes = render.planes_for(img, view, cut)  # a bad cut raises here, in the server
+        job = (planes, view, cut, threshold, convention)
+        try:
+            drawer = self._idle.get(timeout=self.timeout_s)
+        except queue.Empty:
+            return render.view_png(*job)
+        try:
+            ready = drawer.is_ready()
+        except (OSError, EOFError) as exc:
+            ready = exc
+        if ready is not True:  # still starting (the server's first second): drawn here
+            if ready is False and drawer.process.is_alive():
+                self._idle.put(drawer)
+            else:
+                self._replace(drawer, ready or RuntimeError("it exited while starting"))
+            return render.view_png(*job)
+        try:
+            png = drawer.draw(job, self.timeout_s)
+        except _DrawError as exc:  # the process is fine: the server draws it, or raises the error
+            self._idle.put(drawer)
+            log.warning("a slice-drawing process could not draw %s (%s): drawn in the server", view, exc)
+            return render.view_png(*job)
+        except (OSError, EOFError, TimeoutError) as exc:
+            self._replace(drawer, exc)
+            return render.view_png(*job)  # the same bytes, or the error, from the server
+        self._idle.put(drawer)
+        return png
+
+    def _replace(self, drawer: _Drawer, exc: BaseException) -> None:
+        log.warning("a slice-drawing process failed (%s): this slice is drawn in the server, "
+                    "and the process replaced", exc)
+        with self._lock:
+            if drawer in self._all:
+                self._all.remove(drawer)
+            stopped = self._stopped
+            self.replaced += 1
+        drawer.stop()
+        if not stopped:
+            self._add()
+
+    def stop(self) -> None:
+        with self._lock:
+            self._stopped = True
+            drawers, self._all = self._all, []
+        for drawer in drawers:
+            drawer.stop()
+
+
+DRAWERS: _DrawProcesses | None = None  # set by the server (use_draw_processes); None: in-thread
+
+
+def use_draw_processes(n: int) -> _DrawProcesses | None:
+    """Draw new slices in ``n`` processes from now on (0: in the calling thread, the default);
+    the previous processes, if any, are stopped."""
+    global DRAWERS
+    old, DRAWERS = DRAWERS, (_DrawProcesses(n) if n > 0 else None)
+    if old is not None:
+        old.stop()
+    return DRAWERS
+
+
 def _render(store: Store, run_id: str, name: str, view: str, cut, t_s, threshold, convention,
             schedule: bool = False) -> bytes:
     img = _prepared_map(store, run_id, name, t_s)
@@ -815,11 +984,11 @@ def _render(store: Store, run_id: str, name: str, view: str, cut, t_s, threshold
         PREPARED.schedule(store, run_id)
     from fri_app.brain_atlas import render
 
+    drawers = DRAWERS
+    if drawers is not None:
+        return drawers.draw(img, view, cut, threshold, convention)
     with PNG_CACHE.slots:
-        if view == "ortho":
-            return render.ortho_png(img, cut_mm=cut, threshold=threshold, convention=convention)
-        return render.slice_png(img, view=view, cut_mm=cut, threshold=threshold,
-                                convention=convention)
+        return render.view_png(img, view, cut, threshold, convention)
 
 
 def _frame_times(store: Store, run_id: str, digest: str | None) -> list[float]:

@@ -2,6 +2,9 @@
 for byte the slice drawn from the image, for 1 mm maps and for coarse BOLD scans whose planes are
 resampled one at a time; the service's cache of prepared maps (background preparation, byte
 budget, errors) on a real store with a real analysis."""
+import os
+import pickle
+import signal
 import threading
 import time
 
@@ -126,6 +129,36 @@ def test_prepared_1mm_map_with_nan_and_planes_flag():
     prepared = render.prepare(img, planes=True)
     assert np.isfinite(prepared.data.volume()).all() and prepared.data.volume()[50, 60, 70] == 0
     _same_pngs(img, prepared)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+def test_the_planes_a_drawing_reads_draw_the_same_bytes_in_another_process():
+    """render.planes_for: what the server sends a drawing process (pickled, as the pipe does)
+    draws the same PNG as the whole map, for boxed, whole and coarse maps, every view and cut
+    form; it is small, and any plane it does not hold is an error, not a blank."""
+    act = paint.activation_map({"AIP_L": 0.9, "V1_R": 0.4, "PMv_L": 0.6})
+    dense = template.make_image(np.random.default_rng(0).normal(size=act.shape).astype(np.float32),
+                                act.affine)
+    maps = {"boxed": (act, render.prepare(act)), "whole": (dense, render.prepare(dense)),
+            "coarse": (_coarse_scan(2), render.prepare(_coarse_scan(2), planes=True)),
+            "coarse-nan": (_coarse_scan(3, nan=True), render.prepare(_coarse_scan(3, nan=True), planes=True))}
+    assert [type(p.data).__name__ for _, p in maps.values()] == ["_Boxed", "ndarray", "_CoarsePlanes", "_CoarsePlanes"]
+    for label, (img, prepared) in maps.items():
+        for kw in [*CASES, dict(view="axial", cut_mm=-70.0), dict(view="sagittal", cut_mm=90.0)]:
+            blob = pickle.dumps(render.planes_for(prepared, kw["view"], kw.get("cut_mm")))
+            assert len(blob) < 300_000, (label, kw)
+            assert render.slice_png(pickle.loads(blob), **kw) == render.slice_png(img, **kw), (label, kw)
+        for cut in (None, (-40, -50, 50)):
+            planes = pickle.loads(pickle.dumps(render.planes_for(prepared, "ortho", cut)))
+            assert render.view_png(planes, "ortho", cut, 0.3, "radiological") == \
+                render.ortho_png(img, cut_mm=cut, threshold=0.3, convention="radiological"), (label, cut)
+    planes = render.planes_for(maps["boxed"][1], "axial", 20.0)
+    with pytest.raises(KeyError):
+        render.slice_png(planes, view="axial", cut_mm=30.0)
+    with pytest.raises(KeyError):
+        render.slice_png(planes, view="coronal", cut_mm=20.0)
+    with pytest.raises(UserError):
+        render.planes_for(maps["boxed"][1], "axial", 500.0)  # outside the template: said at once
 
 
 # ------------------------------------------------------------------ the service's cache
@@ -302,3 +335,62 @@ def test_the_background_preparation_stops_when_asked(analysed):
     maps.stop()
     assert not worker.is_alive() and time.time() - t0 < 10
     maps.stop()  # twice is harmless
+
+
+def _ready(drawers, timeout=60):
+    t0 = time.time()
+    while not all(d.is_ready() for d in list(drawers._all)):
+        assert time.time() - t0 < timeout, "the drawing processes did not start"
+        time.sleep(0.05)
+
+
+def test_slices_drawn_in_drawing_processes_are_the_same_and_survive_a_killed_drawer(analysed, monkeypatch):
+    """The server's drawing processes (results.use_draw_processes): each new slice is drawn in
+    one of them, not in the server, with the same bytes; a drawer killed meanwhile costs no
+    request (that slice is drawn in the server) and is replaced."""
+    store, run_id = analysed
+    monkeypatch.setattr(results, "PNG_CACHE", results._PngCache())
+    drawers = results.use_draw_processes(1)
+    try:
+        _ready(drawers)
+        here = []
+        real = render.view_png
+        monkeypatch.setattr(render, "view_png", lambda *a, **kw: here.append(a[1]) or real(*a, **kw))
+        names = results.stored_analysis(store, run_id)["maps"]
+        asks = [(n, v, c) for n in names for v, c in (("axial", "20"), ("ortho", None))]
+        pngs = [results.slice_future(store, run_id, n, v, c).result(timeout=60) for n, v, c in asks]
+        assert pngs == [_plain(store, run_id, n, v, c) for n, v, c in asks]
+        assert here == []  # none was drawn in this process
+        pid = drawers.pids()[0]
+        os.kill(pid, signal.SIGKILL)
+        png = results.slice_future(store, run_id, names[0], "coronal", "-10").result(timeout=60)
+        assert png == _plain(store, run_id, names[0], "coronal", "-10")
+        assert here == ["coronal"] and drawers.replaced == 1  # drawn here, the drawer replaced
+        new = drawers.pids()
+        assert len(new) == 1 and new[0] != pid
+        _ready(drawers)
+        png = results.slice_future(store, run_id, names[0], "sagittal", "-10").result(timeout=60)
+        assert png == _plain(store, run_id, names[0], "sagittal", "-10") and here == ["coronal"]
+    finally:
+        results.use_draw_processes(0)
+    assert results.DRAWERS is None
+    t0 = time.time()
+    while any(os.path.exists(f"/proc/{p}") and "Z" not in open(f"/proc/{p}/stat").read().split()[2]
+              for p in new):
+        assert time.time() - t0 < 10, "a drawing process outlived its stop"
+        time.sleep(0.05)
+
+
+def test_the_server_starts_and_stops_its_drawing_processes(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from fri_app.api.app import create_app
+
+    with TestClient(create_app(tmp_path, workers=1, draw_processes=1)) as client:
+        assert client.get("/api/health").status_code == 200
+        drawers = results.DRAWERS
+        assert drawers is not None and len(drawers.pids()) == 1
+        pid = drawers.pids()[0]
+        assert os.path.exists(f"/proc/{pid}")
+    assert results.DRAWERS is None
+    assert not drawers._all and drawers._stopped

@@ -41,7 +41,8 @@ def check_bind(host: str, token: str | None) -> None:
 def create_app(data_dir: Path | str, workers: int = 2, dask: str | None = None, token: str | None = None,
                max_queue: int = 8, max_body_bytes: int = MAX_BODY_BYTES,
                cors_origins: list[str] | None = None, static_dir: Path | None = None,
-               fn_path: str | None = None, warm_workers: bool = False) -> FastAPI:
+               fn_path: str | None = None, warm_workers: bool = False,
+               draw_processes: int = 0) -> FastAPI:
     data_dir = Path(data_dir)
     scene = _optional("fri_app.api.scene_routes")
 
@@ -56,6 +57,10 @@ def create_app(data_dir: Path | str, workers: int = 2, dask: str | None = None, 
             log.warning("marked interrupted: %s", ", ".join(app.state.service.interrupted_at_start))
         if scene is not None and hasattr(scene, "startup"):
             scene.startup(app)
+        if draw_processes:  # new slice PNGs drawn beside the server, not under its GIL
+            from fri_app import results as slices
+
+            slices.use_draw_processes(draw_processes)
         if warm_workers:  # the dashboard's first brain frame needs every area's profile (~1 s)
             from fri_app.api import painter
 
@@ -66,6 +71,8 @@ def create_app(data_dir: Path | str, workers: int = 2, dask: str | None = None, 
             if scene is not None and hasattr(scene, "shutdown"):
                 scene.shutdown(app)
             app.state.service.close()
+            if draw_processes:
+                slices.use_draw_processes(0)
             unlock_data_dir(data_dir)
 
     app = FastAPI(title="fRI — functional Robotic Imaging", version=fri_app.__version__,

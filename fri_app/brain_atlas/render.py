@@ -191,6 +191,22 @@ class _CoarsePlanes:
             out = np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
         return out
 
+    def slab(self, axis: int, index: int) -> "_CoarsePlanes":
+        """Only the (one or two) source planes that ``plane(axis, index)`` reads, as a coarse
+        map of its own whose ``plane(axis, index)`` is the same bit for bit (the same
+        arithmetic on the same values; the indices shifted by the slab's start): ~40 kB to
+        send to another process instead of the scan or a resampled 180 kB plane."""
+        i0, i1, w, inside = self._axes[axis]
+        lo, hi = int(min(i0[index], i1[index])), int(max(i0[index], i1[index]))
+        out = object.__new__(_CoarsePlanes)
+        out.__dict__.update(self.__dict__)
+        out.src = np.ascontiguousarray(np.take(self.src, np.arange(lo, hi + 1), axis=axis))
+        out.nbytes = out.src.nbytes
+        axes = list(self._axes)
+        axes[axis] = (i0 - lo, i1 - lo, w, inside)  # only entry ``index`` is ever read
+        out._axes, out._cells = axes, None  # no extremes from a slab: they come with it
+        return out
+
     def volume(self) -> np.ndarray:
         """The whole 1 mm volume (as _finite(_map_on_template(img)) gives it)."""
         out = template.to_template_grid(self.src, self.affine)
@@ -293,6 +309,21 @@ class _Boxed:
                 np.take(self.box, index - self.lo[axis], axis=axis)
         return out
 
+    def slab(self, axis: int, index: int) -> "_Boxed":
+        """The box's one plane ``index`` along ``axis`` (or nothing, outside it) as a boxed map
+        of its own: the same ``plane(axis, index)``, a box-sized piece to send elsewhere."""
+        out = object.__new__(_Boxed)
+        out.shape, out.lo, out.hi = self.shape, list(self.lo), list(self.hi)
+        if self.lo[axis] <= index < self.hi[axis]:
+            out.lo[axis], out.hi[axis] = index, index + 1
+            out.box = np.ascontiguousarray(
+                np.take(self.box, [index - self.lo[axis]], axis=axis))
+        else:
+            out.lo[axis] = out.hi[axis] = index
+            out.box = np.zeros((0, 0, 0), dtype=self.box.dtype)
+        out.nbytes = out.box.nbytes
+        return out
+
     def volume(self) -> np.ndarray:
         out = np.zeros(self.shape, dtype=self.box.dtype)
         lo, hi = self.lo, self.hi
@@ -303,6 +334,27 @@ class _Boxed:
         for axis, k in enumerate(key):
             if not isinstance(k, slice):
                 return self.plane(axis, int(k))
+        raise TypeError("index one plane: vol[i, :, :], vol[:, j, :] or vol[:, :, k]")
+
+
+class _Planes:
+    """Only the planes of a map that one drawing reads, indexed as the volume is
+    (``vol[i, :, :]``...): axis -> (index, the plane, or a coarse slab that resamples it when
+    asked). A few hundred kB to hand to another process instead of the map. Asking for any
+    other plane is an error, never a silent blank."""
+
+    def __init__(self, shape: tuple, planes: dict[int, tuple[int, Any]]) -> None:
+        self.shape = tuple(int(n) for n in shape)
+        self.planes = planes
+        self.nbytes = sum(p.nbytes for _, p in planes.values())
+
+    def __getitem__(self, key):
+        for axis, k in enumerate(key):
+            if not isinstance(k, slice):
+                index, plane = self.planes.get(axis, (None, None))
+                if index != int(k):
+                    raise KeyError(f"plane {int(k)} of axis {axis} was not cut out for this drawing")
+                return plane if isinstance(plane, np.ndarray) else plane.plane(axis, index)
         raise TypeError("index one plane: vol[i, :, :], vol[:, j, :] or vol[:, :, k]")
 
 
@@ -646,6 +698,33 @@ def _resolve_cut(data, view, cut_mm, ext: Extremes | None = None):
     full = np.array(mm, dtype=float)
     full[axis] = float(cut_mm)
     return _cut_index(data, full)
+
+
+def planes_for(img, view: str, cut_mm=None) -> Prepared:
+    """The map reduced to the planes that a drawing of ``view`` ("ortho" or one view) at
+    ``cut_mm`` reads, with the map's extremes: :func:`ortho_png` / :func:`slice_png` of it with
+    the same ``view`` and ``cut_mm`` give the same bytes as of the whole map. The server cuts
+    these out where the maps are and draws them in other processes (see ``results``)."""
+    if view != "ortho":
+        _check(CONVENTIONS[0], view)
+    data, ext = _prepared(img)
+    if view == "ortho":
+        ijk, _ = _cut_index(data, cut_mm, ext)
+        axes: tuple[int, ...] = (0, 1, 2)
+    else:
+        ijk, _ = _resolve_cut(data, view, cut_mm, ext)
+        axes = (VIEWS.index(view),)
+    planes = {a: (int(ijk[a]), data.slab(a, int(ijk[a])) if hasattr(data, "slab")
+                  else np.ascontiguousarray(_slice(data, VIEWS[a], int(ijk[a]))))
+              for a in axes}
+    return Prepared(_Planes(data.shape, planes), ext)
+
+
+def view_png(img, view: str, cut_mm=None, threshold=None, convention="neurological") -> bytes:
+    """:func:`ortho_png` for ``view="ortho"``, else :func:`slice_png` (the API's one call)."""
+    if view == "ortho":
+        return ortho_png(img, cut_mm=cut_mm, threshold=threshold, convention=convention)
+    return slice_png(img, view=view, cut_mm=cut_mm, threshold=threshold, convention=convention)
 
 
 def slice_png(img, view="axial", cut_mm=None, threshold=None, convention="neurological",

@@ -18,6 +18,8 @@ def register(sub) -> None:
     p.add_argument("--max-queue", type=int, default=8, help="runs that may wait (429 beyond)")
     p.add_argument("--cors-origin", action="append", default=None,
                    help="allow this browser origin (CORS is closed by default)")
+    p.add_argument("--draw-processes", type=int, default=2, metavar="N",
+                   help="processes that draw new slice PNGs (0: in the server's own threads)")
     p.set_defaults(func=_run)
 
 
@@ -33,6 +35,8 @@ def _run(args) -> int:
         raise UserError(f"--port must be 1..65535, not {args.port}")
     if not 1 <= args.max_queue <= 1000:
         raise UserError(f"--max-queue must be 1..1000, not {args.max_queue}")
+    if not 0 <= args.draw_processes <= 16:
+        raise UserError(f"--draw-processes must be 0..16, not {args.draw_processes}")
     import socket
 
     from fri_app.store import lock_data_dir
@@ -46,7 +50,7 @@ def _run(args) -> int:
             raise UserError(f"cannot listen on {args.host}:{args.port}: {exc.strerror}") from None
     app = create_app(args.data, workers=args.workers, dask=args.dask, token=args.token,
                      max_queue=args.max_queue, cors_origins=args.cors_origin,
-                     warm_workers=True)
+                     warm_workers=True, draw_processes=args.draw_processes)
     print(f"fri serve: http://{args.host}:{args.port}/ (data in {args.data})", file=sys.stderr, flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
     return 0
