@@ -173,3 +173,28 @@ def test_png_encoder_rejects_what_is_not_an_image():
     for bad in (np.zeros((4, 4), np.uint8), np.zeros((4, 4, 3), np.float32), np.zeros((0, 4, 3), np.uint8)):
         with pytest.raises(ValueError, match="H x W x 3 uint8"):
             render.encode_png(bad)
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_colours_are_the_grey_anatomy_and_the_scale_pixel_by_pixel(signed):
+    """render._colour (one lookup of a per-pixel code) against the rule written out pixel by
+    pixel: grey anatomy where |value| < threshold, else the hot (or, below 0, cold) scale at
+    (|value| - threshold) / (vmax - threshold) * 255, in float32."""
+    rng = np.random.default_rng(7 + signed)
+    anat = rng.integers(0, 256, size=(233, 197), dtype=np.uint8)[::-1].T  # strided, as cut
+    values = rng.normal(0, 1, size=(197, 233)).astype(np.float32)
+    if not signed:
+        values = np.abs(values)
+    sc = render.Scale(threshold=0.8, vmax=2.5, signed=signed)
+    got = render._colour(anat, values, sc)
+    assert got.shape == (197, 233, 3) and got.dtype == np.uint8
+    want = np.repeat(anat[:, :, None], 3, axis=2)
+    for (r, c), v in np.ndenumerate(values):
+        mag = np.float32(abs(v))
+        if mag >= sc.threshold:
+            level = int(np.clip((mag - np.float32(sc.threshold)) / np.float32(sc.vmax - sc.threshold)
+                                * np.float32(255.0), 0, 255))
+            want[r, c] = (render.COLD if v < 0 and signed else render.HOT)[level]
+    assert np.array_equal(got, want)
+    blank = render._colour(anat, np.zeros_like(values), sc)  # nothing painted: the anatomy
+    assert np.array_equal(blank, np.repeat(anat[:, :, None], 3, axis=2))

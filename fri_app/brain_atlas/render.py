@@ -68,6 +68,9 @@ def _lut(kind: str) -> np.ndarray:
 HOT, COLD = _lut("hot"), _lut("cold")
 # grey levels 0-255, then HOT, then COLD: what a pixel's code (see _colour) looks up
 _PAINT = np.concatenate([np.repeat(np.arange(256, dtype=np.uint8)[:, None], 3, axis=1), HOT, COLD])
+# the same table as one 4-byte word a colour (B, G, R, 0): a lookup of words is ~3x faster than
+# of 3-byte rows, and OpenCV drops the fourth byte in one pass
+_PAINT_WORDS = np.concatenate([_PAINT, np.zeros((len(_PAINT), 1), np.uint8)], axis=1).view(np.uint32).ravel()
 
 
 @functools.lru_cache(maxsize=1)
@@ -470,7 +473,7 @@ def _colour(anat2d: np.ndarray, map2d: np.ndarray, sc: Scale) -> np.ndarray:
     mag = np.abs(map2d)
     show = mag >= max(sc.threshold, 1e-12)
     if not show.any():
-        return np.repeat(anat2d[:, :, None], 3, axis=2)
+        return cv2.cvtColor(np.ascontiguousarray(anat2d), cv2.COLOR_GRAY2BGR)
     span = max(sc.vmax - sc.threshold, 1e-12)
     v = mag - sc.threshold
     v /= span
@@ -482,7 +485,8 @@ def _colour(anat2d: np.ndarray, map2d: np.ndarray, sc: Scale) -> np.ndarray:
         code[map2d < 0] += 256  # the cold scale
     out = anat2d.astype(np.uint16)
     np.copyto(out, code, where=show)
-    return _PAINT.take(out, axis=0)
+    words = _PAINT_WORDS.take(out).view(np.uint8).reshape(*out.shape, 4)
+    return cv2.cvtColor(words, cv2.COLOR_BGRA2BGR)
 
 
 def _peak_index(data: np.ndarray, ext: Extremes | None = None) -> np.ndarray:
