@@ -1045,12 +1045,54 @@ def slice_png(store: Store, run_id: str, name: str, view: str = "ortho", cut=Non
     return _slice_png(store, run_id, name, view, cut, t_s, threshold, convention, schedule=True)
 
 
+class _Urls:
+    """The slice key each URL was validated to (by the API route and :func:`_slice_key`): a URL
+    asked again is answered from the PNG cache without parsing it again (:func:`cached_url`).
+    Bounded; least recent forgotten."""
+
+    def __init__(self, size: int = 50_000) -> None:
+        self.size = size
+        self._keys: OrderedDict[tuple, tuple] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def remember(self, url: tuple, key: tuple) -> None:
+        with self._lock:
+            self._keys[url] = key
+            self._keys.move_to_end(url)
+            while len(self._keys) > self.size:
+                self._keys.popitem(last=False)
+
+    def get(self, url: tuple) -> tuple | None:
+        with self._lock:
+            return self._keys.get(url)
+
+
+URLS = _Urls()
+
+
+def cached_url(store: Store, run_id: str, query: bytes) -> bytes | None:
+    """The PNG of a slice URL (run and raw query string) answered before, if it is still in the
+    cache and the run's digest is the one it was drawn for; else None (ask the route)."""
+    key = URLS.get((str(store.path), run_id, query))
+    if key is None:
+        return None
+    try:
+        if store.run_digest(run_id) != key[2]:
+            return None
+    except UserError:  # NotFound too: the route says so
+        return None
+    return PNG_CACHE.peek(key)
+
+
 def slice_future(store: Store, run_id: str, name: str, view: str = "ortho", cut=None,
                  t_s: float | None = None, threshold: float | None = None,
-                 convention: str = "neurological") -> cf.Future:
+                 convention: str = "neurological", url: bytes | None = None) -> cf.Future:
     """:func:`slice_png` as a future drawn on the server's drawing threads, first come first
-    served; a bad request raises here (before anything is queued), a missing map in the future."""
+    served; a bad request raises here (before anything is queued), a missing map in the future.
+    ``url``: the request's raw query string, remembered for :func:`cached_url` once drawn."""
     key = _slice_key(store, run_id, name, view, cut, t_s, threshold, convention)
+    if url is not None:
+        URLS.remember((str(store.path), run_id, url), key)
     _, _, _, name, view, cut, t_s, threshold, convention = key
     return PNG_CACHE.future(key, lambda: _render(store, run_id, name, view, cut, t_s, threshold,
                                                  convention, True))

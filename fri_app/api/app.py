@@ -142,6 +142,9 @@ def _install_errors(app: FastAPI) -> None:
 
 
 def _install_limits(app: FastAPI, token: str | None, max_body_bytes: int) -> None:
+    from fri_app.api.results import RepeatedSlices
+
+    app.add_middleware(RepeatedSlices)  # innermost: after the guard (and CORS, when open)
     app.add_middleware(GuardMiddleware, token=token, max_body_bytes=max_body_bytes)
 
 

@@ -2,9 +2,10 @@
 from __future__ import annotations
 
 import asyncio
+import re
 from typing import Any, Literal, Optional
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Query, Request
 from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
@@ -58,13 +59,43 @@ async def slices_png(run_id: str = RunId,
                      threshold: Optional[float] = Query(None, ge=0, le=1e6,
                                                         description="|value| below which nothing is painted; default 10 % of the peak"),
                      convention: Literal["neurological", "radiological"] = "neurological",
-                     store=Depends(get_store)):
+                     request: Request = None, store=Depends(get_store)):
     """A map painted on the MRI template: one view or the three (sagittal, coronal, axial)."""
     # 404/422 raised here; a slice drawn before is answered at once, a new one is drawn on the
     # server's drawing threads, first come first served
-    fut = results.slice_future(store, run_id, map, view, cut, t, threshold, convention)
+    fut = results.slice_future(store, run_id, map, view, cut, t, threshold, convention,
+                               url=request.scope.get("query_string", b""))
     png = fut.result() if fut.done() else await asyncio.wrap_future(fut)
+    return _png(png)
+
+
+def _png(png: bytes) -> Response:
     return Response(png, media_type="image/png", headers={"Cache-Control": "private, max-age=60"})
+
+
+_SLICE_PATH = re.compile(r"/api/runs/([0-9a-f]{12})/slices\.png")
+
+
+class RepeatedSlices:
+    """Pure ASGI, in front of the routes: a slice URL asked before (the same run and query
+    string, validated then by :func:`slices_png`) whose PNG is still cached is answered from
+    the cache directly (``results.cached_url``); anything else goes on to the route. Why: FastAPI
+    spends ~0.25 ms of the event loop's time routing and validating each request, as long as
+    the cached answer itself; with 20 clients a dashboard's repeated slices queued the first
+    renders behind them. Same bytes and headers as the route's answer."""
+
+    def __init__(self, app) -> None:
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] == "http" and scope.get("method") == "GET":
+            m = _SLICE_PATH.fullmatch(scope.get("path", ""))
+            store = getattr(getattr(scope.get("app"), "state", None), "store", None)
+            if m and store is not None:
+                png = results.cached_url(store, m.group(1), scope.get("query_string", b""))
+                if png is not None:
+                    return await _png(png)(scope, receive, send)
+        return await self.app(scope, receive, send)
 
 
 @router.get("/api/runs/{run_id}/clusters", response_model=dict[str, Any])
