@@ -548,6 +548,17 @@ class _PngCache:
                 self._items.move_to_end(key)
             return png
 
+    def lookup(self, key: tuple) -> cf.Future | None:
+        """The PNG as a future if it is cached (done) or being drawn (pending), else None."""
+        with self._lock:
+            png = self._items.get(key)
+            if png is not None:
+                self._items.move_to_end(key)
+                fut: cf.Future = cf.Future()
+                fut.set_result(png)
+                return fut
+            return self._pending.get(key)
+
     def _keep(self, key: tuple, png: bytes) -> None:
         with self._lock:
             if key in self._items:
@@ -1070,9 +1081,10 @@ class _Urls:
 URLS = _Urls()
 
 
-def cached_url(store: Store, run_id: str, query: bytes) -> bytes | None:
-    """The PNG of a slice URL (run and raw query string) answered before, if it is still in the
-    cache and the run's digest is the one it was drawn for; else None (ask the route)."""
+def cached_url(store: Store, run_id: str, query: bytes) -> cf.Future | None:
+    """The PNG of a slice URL (run and raw query string) asked before, as a future: done if it
+    is in the cache, pending if it is being drawn; None if neither, or if the run's digest is
+    no longer the one it was asked for (ask the route)."""
     key = URLS.get((str(store.path), run_id, query))
     if key is None:
         return None
@@ -1081,7 +1093,7 @@ def cached_url(store: Store, run_id: str, query: bytes) -> bytes | None:
             return None
     except UserError:  # NotFound too: the route says so
         return None
-    return PNG_CACHE.peek(key)
+    return PNG_CACHE.lookup(key)
 
 
 def slice_future(store: Store, run_id: str, name: str, view: str = "ortho", cut=None,

@@ -394,3 +394,25 @@ def test_the_server_starts_and_stops_its_drawing_processes(tmp_path):
         assert os.path.exists(f"/proc/{pid}")
     assert results.DRAWERS is None
     assert not drawers._all and drawers._stopped
+
+
+def test_a_url_being_drawn_is_found_by_its_query_string(analysed, monkeypatch):
+    """results.cached_url: the URL of a slice being drawn gives that drawing's future, of a drawn
+    one a done future with the PNG; an unknown URL, or a run whose digest is another, None."""
+    store, run_id = analysed
+    monkeypatch.setattr(results, "PNG_CACHE", results._PngCache(slots=1))
+    monkeypatch.setattr(results, "URLS", results._Urls())
+    real, gate = results._render, threading.Event()
+    monkeypatch.setattr(results, "_render", lambda *a, **kw: gate.wait(30) and real(*a, **kw))
+    name = [n for n in results.stored_analysis(store, run_id)["maps"] if n != "bold"][0]
+    query = b"view=axial&cut=-10&map=" + name.encode()
+    assert results.cached_url(store, run_id, query) is None
+    drawing = results.slice_future(store, run_id, name, "axial", "-10", url=query)
+    assert results.cached_url(store, run_id, query) is drawing and not drawing.done()
+    assert results.cached_url(store, run_id, query + b"&t=1") is None
+    gate.set()
+    png = drawing.result(timeout=60)
+    done = results.cached_url(store, run_id, query)
+    assert done.done() and done.result() == png == _plain(store, run_id, name, "axial", "-10")
+    monkeypatch.setattr(store, "run_digest", lambda run: "another")
+    assert results.cached_url(store, run_id, query) is None

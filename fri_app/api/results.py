@@ -78,11 +78,12 @@ _SLICE_PATH = re.compile(r"/api/runs/([0-9a-f]{12})/slices\.png")
 
 class RepeatedSlices:
     """Pure ASGI, in front of the routes: a slice URL asked before (the same run and query
-    string, validated then by :func:`slices_png`) whose PNG is still cached is answered from
-    the cache directly (``results.cached_url``); anything else goes on to the route. Why: FastAPI
-    spends ~0.25 ms of the event loop's time routing and validating each request, as long as
-    the cached answer itself; with 20 clients a dashboard's repeated slices queued the first
-    renders behind them. Same bytes and headers as the route's answer."""
+    string, validated then by :func:`slices_png`) whose PNG is cached or being drawn is answered
+    from the cache, or when that drawing is done (``results.cached_url``); anything else — and
+    a drawing that failed — goes on to the route. Why: FastAPI spends ~0.25 ms of the event
+    loop's time routing and validating each request, as long as the cached answer itself; with
+    20 clients a dashboard's repeated slices queued the first renders behind them. Same bytes
+    and headers as the route's answer."""
 
     def __init__(self, app) -> None:
         self.app = app
@@ -91,8 +92,13 @@ class RepeatedSlices:
         if scope["type"] == "http" and scope.get("method") == "GET":
             m = _SLICE_PATH.fullmatch(scope.get("path", ""))
             store = getattr(getattr(scope.get("app"), "state", None), "store", None)
-            if m and store is not None:
-                png = results.cached_url(store, m.group(1), scope.get("query_string", b""))
+            fut = results.cached_url(store, m.group(1), scope.get("query_string", b"")) \
+                if m and store is not None else None
+            if fut is not None:
+                try:
+                    png = fut.result() if fut.done() else await asyncio.wrap_future(fut)
+                except Exception:  # noqa: BLE001 — the route gives this request its error
+                    png = None
                 if png is not None:
                     return await _png(png)(scope, receive, send)
         return await self.app(scope, receive, send)
