@@ -4,6 +4,7 @@ stream frame rate (with a slow client beside a fast one), server RSS.
     .venv/bin/python bench/bench_service.py --json            # everything (~3-5 min)
     .venv/bin/python bench/bench_service.py --skip-protocol   # only the server measures
     .venv/bin/python bench/bench_service.py --slices-only     # only the slice PNGs (~1 min)
+    .venv/bin/python bench/bench_service.py --restart-only    # a run's first requests after a restart
 
 Real parts throughout: the closed-loop trial, the imaging pipeline, a real `fri serve` process on
 loopback. Results go to docs/benchmarks/service.md by hand, with the command and the date.
@@ -243,8 +244,8 @@ def _children_rss_mb(pid: int) -> dict:
     return {"processes": len(rss), "VmRSS_total": round(sum(rss), 1)}
 
 
-def _start_server(workers: int, env: dict | None = None):
-    data = Path(tempfile.mkdtemp(prefix="fri-bench-serve-"))
+def _start_server(workers: int, env: dict | None = None, data: Path | None = None):
+    data = data or Path(tempfile.mkdtemp(prefix="fri-bench-serve-"))
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
     extra = [] if DRAW_PROCESSES is None else ["--draw-processes", str(DRAW_PROCESSES)]
@@ -325,6 +326,37 @@ def bench_server(workers: int, clients: int, requests_per_client: int) -> dict:
     return out
 
 
+def bench_restart(workers: int) -> dict:
+    """The first requests of a finished run after the server restarted on its data directory
+    (the run's analysis no longer in memory): seconds per request, in this order."""
+    env = {"FRI_TRIAL_FN": "tests.service_helpers:tiny_trial", "PYTHONPATH": str(REPO)}
+    proc, url = _start_server(workers, env)
+    data = Path([a for a in proc.args if "fri-bench-serve-" in a][0])
+    try:
+        run_id = httpx.post(url + "/api/runs", json={"protocol": "precision-vs-power",
+                                                      "trials_per_condition": 2}).json()["id"]
+        _wait(url, run_id)
+    finally:
+        _stop_server(proc)
+    proc, url = _start_server(workers, env, data=data)
+    out: dict = {"run": run_id, "requests": []}
+    try:
+        asks = [("slices.png", {"map": "t:precision - power", "view": "axial"}),
+                ("slices.png", {"map": "activation:precision", "view": "ortho"}),
+                ("maps/z:precision - power.nii.gz", {}),
+                ("slices.png", {"map": "t:precision - power", "view": "coronal"}),
+                ("slices.png", {"map": "bold", "view": "ortho", "t": 20}),
+                ("slices.png", {"map": "bold", "view": "axial", "t": 30})]
+        for path, params in asks:
+            t0 = time.perf_counter()
+            r = httpx.get(f"{url}/api/runs/{run_id}/{path}", params=params, timeout=300)
+            out["requests"].append({"path": path, **params, "status": r.status_code,
+                                    "s": round(time.perf_counter() - t0, 3)})
+    finally:
+        _stop_server(proc)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
@@ -335,6 +367,8 @@ def main() -> None:
     ap.add_argument("--skip-server", action="store_true")
     ap.add_argument("--slices-only", action="store_true",
                     help="only the slice latencies, on runs of the tiny stand-in trial (~1 min)")
+    ap.add_argument("--restart-only", action="store_true",
+                    help="only the first requests of a run after a server restart (~1 min)")
     ap.add_argument("--draw-processes", type=int, default=None,
                     help="fri serve --draw-processes (default: fri serve's own, 2)")
     ap.add_argument("--json", action="store_true")
@@ -344,6 +378,10 @@ def main() -> None:
     res = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "cpus": os.cpu_count(),
            "command": " ".join(["bench/bench_service.py", *sys.argv[1:]]),
            "load_avg_at_start": [round(x, 2) for x in os.getloadavg()], "uptime_at_start": _uptime()}
+    if args.restart_only:
+        res["restart"] = bench_restart(args.workers)
+        print(json.dumps(res, indent=2))
+        return
     if args.slices_only:
         res["server"] = bench_slices_only(args.workers, args.clients, args.requests)
         print(json.dumps(res, indent=2))

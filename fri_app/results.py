@@ -470,7 +470,11 @@ def get_map(store: Store, run_id: str, name: str, t_s: float | None = None):
 def _get_map(store: Store, run_id: str, name: str, t_s: float | None, keep: bool):
     """get_map; ``keep=False``: a stored map is decoded for this caller only."""
     check_map_name(name)
-    stored_analysis(store, run_id)  # 404 until the run is analysed
+    data = stored_analysis(store, run_id)  # 404 until the run is analysed
+    if name != "bold" and CACHE.peek(run_id) is None:
+        img = _stored_map(store, run_id, name, data)
+        if img is not None:  # e.g. after a restart: no need to analyse the run again (seconds)
+            return img
     res = CACHE.get(store, run_id)
     if name == "bold":
         times = _list(_get(res, "frame_times_s")) or [0.0]
@@ -483,6 +487,19 @@ def _get_map(store: Store, run_id: str, name: str, t_s: float | None, keep: bool
     if name not in maps:
         raise NotFound(f"no map {name!r} in this run; maps: {', '.join(sorted(maps)) or 'none'}, bold")
     return maps[name] if keep or not isinstance(maps, _StoredMaps) else maps.decode(name)
+
+
+def _stored_map(store: Store, run_id: str, name: str, data: dict):
+    """A map of the run's stored analysis decoded from the store (``map:<name>``, what the
+    analysis made: the same voxels), or None when it was not stored."""
+    if name not in data["maps"]:
+        raise NotFound(f"no map {name!r} in this run; maps: {', '.join(data['maps'])}")
+    art = store.get_artifact(run_id, f"map:{name}")
+    if art is None:
+        return None
+    import nibabel as nib
+
+    return nib.Nifti1Image.from_bytes(gzip.decompress(art[1]))
 
 
 _STORES: dict[str, Store] = {}
@@ -499,11 +516,11 @@ def map_nifti(store: Store, run_id: str, name: str, t_s: float | None = None) ->
 def _nifti_cached(store_path: str, run_id: str, digest: str | None, name: str, t_s: float | None) -> bytes:
     store = _STORES[store_path]
     if name != "bold":
-        stored_analysis(store, run_id)  # 404 until the run is analysed
-        CACHE.get(store, run_id)  # its maps are stored once it has been analysed in this process
-        art = store.get_artifact(run_id, f"map:{name}")
-        if art is not None:
-            return art[1]
+        data = stored_analysis(store, run_id)  # 404 until the run is analysed
+        if name in data["maps"]:  # stored with the analysis (also before a restart): as it is
+            art = store.get_artifact(run_id, f"map:{name}")
+            if art is not None:
+                return art[1]
     return nifti_bytes(get_map(store, run_id, name, t_s))
 
 
@@ -734,7 +751,8 @@ class _PreparedMaps:
                 return
             store, run_id, images = job
             res = CACHE.peek(run_id)  # never analyse a run again just to prepare its maps
-            if res is None:
+            if res is None:  # not analysed in this process (a restart): what the store holds
+                self._prepare_stored(store, run_id)
                 continue
             times = _list(_get(res, "frame_times_s"))
             middle = float(times[len(times) // 2]) if times else None  # bold's default scan
@@ -766,6 +784,23 @@ class _PreparedMaps:
                     self._scan_extremes(store, run_id, float(t_s), res)
                 except Exception:  # noqa: BLE001
                     break
+
+    def _prepare_stored(self, store: Store, run_id: str) -> None:
+        """Prepare a run's stored 1 mm maps (not BOLD: its scans need the analysis) into the room
+        left in the budget, one at a time."""
+        try:
+            stored = set(store.artifact_names(run_id))
+            names = [n for n in stored_analysis(store, run_id)["maps"] if f"map:{n}" in stored]
+        except Exception:  # noqa: BLE001 — the requests for this run report what is wrong
+            return
+        for name in names:
+            if self._stopping.is_set() or CACHE.peek(run_id) is not None:
+                return  # analysed meanwhile: a fresh analysis prepares its own maps
+            try:
+                if _prepared_map(store, run_id, name, None, background=True) is None:
+                    return  # the budget is full
+            except Exception:  # noqa: BLE001
+                continue
 
     def _scan_extremes(self, store: Store, run_id: str, t_s: float, res=None):
         """The extremes of the BOLD scan at ``t_s`` (a scan time), found once."""

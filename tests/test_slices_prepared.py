@@ -416,3 +416,29 @@ def test_a_url_being_drawn_is_found_by_its_query_string(analysed, monkeypatch):
     assert done.done() and done.result() == png == _plain(store, run_id, name, "axial", "-10")
     monkeypatch.setattr(store, "run_digest", lambda run: "another")
     assert results.cached_url(store, run_id, query) is None
+
+
+def test_after_a_restart_stored_maps_are_drawn_without_analysing_the_run_again(analysed, monkeypatch):
+    """A server that does not hold the run's analysis (a restart) draws its activation, t and z
+    maps from the maps stored with it (the same bytes), prepares the others in the background
+    from the store, and analyses the run again only for BOLD, whose scans need it."""
+    store, run_id = analysed
+    names = [n for n in results.stored_analysis(store, run_id)["maps"] if n != "bold"]
+    want = {n: _plain(store, run_id, n, "axial", "20") for n in names}
+    want_bold = _plain(store, run_id, "bold", "coronal", "-10")
+    monkeypatch.setattr(results, "PNG_CACHE", results._PngCache())
+    monkeypatch.setattr(results, "PREPARED", results._PreparedMaps())
+    results.CACHE.drop(run_id)
+    analyses = []
+    real = results._analyse
+    monkeypatch.setattr(results, "_analyse", lambda *a: analyses.append(a) or real(*a))
+    assert results.slice_png(store, run_id, names[0], "axial", "20") == want[names[0]]
+    keys = _wait_prepared(store, run_id, len(names))  # the others, from the store
+    assert {k[2] for k in keys} == set(names) and analyses == []
+    assert [results.slice_png(store, run_id, n, "axial", "20") for n in names] == [want[n] for n in names]
+    assert analyses == [] and results.CACHE.peek(run_id) is None
+    with pytest.raises(NotFound):
+        results.slice_png(store, run_id, "t:nothing", "axial")
+    assert results.slice_png(store, run_id, "bold", "coronal", "-10") == want_bold
+    assert len(analyses) == 1  # BOLD needs the analysis
+    results.PREPARED.stop()
