@@ -2,8 +2,9 @@
 
 The analysis is ``fri_app.brain_atlas.study.analyse`` over the stored trials' activation series;
 its products (statistics, clusters, BOLD per area, NIfTI maps) are kept as artifacts in the store.
-The in-memory result (needed for ``bold_at(t)``) is cached per run and rebuilt on demand — it is
-deterministic for the stored trials and the protocol seed. ``fri run`` and ``export.zip`` write
+The in-memory result is cached per run and rebuilt on demand — it is deterministic for the stored
+trials and the protocol seed; a server that does not hold it (after a restart) draws the stored
+maps, and BOLD from the first subject's scans simulated alone (``study.scans``: the same scans). ``fri run`` and ``export.zip`` write
 the same files (:func:`export_files`).
 """
 from __future__ import annotations
@@ -181,7 +182,8 @@ def _slim(store: Store, run_id: str, res) -> None:
     release_memory()
 
 
-def _analyse(store: Store, run_id: str):
+def _study_inputs(store: Store, run_id: str) -> tuple[list[dict], list[str], dict]:
+    """The trials, contrasts and settings (design, seed, snr) a run's study is made from."""
     run = store.get_run(run_id)
     proto = run["protocol"]
     trials = study_trials(store, run_id)
@@ -190,10 +192,49 @@ def _analyse(store: Store, run_id: str):
     conditions = {t["condition"] for t in trials}
     contrasts = [c for c in proto["contrasts"] if set(_contrast_conditions(c, proto)) <= conditions]
     design = {k: v for k, v in proto["design"].items() if k != "snr"}
-    kwargs = {"design": design, "contrasts": contrasts, "seed": run["seed"]}
+    kwargs = {"design": design, "seed": run["seed"]}
     if proto["design"].get("snr") is not None:
         kwargs["snr"] = proto["design"]["snr"]
-    return _study().analyse(trials, **kwargs)
+    return trials, contrasts, kwargs
+
+
+def _analyse(store: Store, run_id: str):
+    trials, contrasts, kwargs = _study_inputs(store, run_id)
+    return _study().analyse(trials, contrasts=contrasts, **kwargs)
+
+
+class _Scans:
+    """The BOLD scans of runs whose analysis is not in memory (after a restart): ``study.scans``,
+    the first subject simulated alone (~1 s instead of the whole analysis); the last two."""
+
+    def __init__(self, size: int = 2) -> None:
+        self.size = size
+        self._items: OrderedDict[tuple, Any] = OrderedDict()
+        self._lock = threading.Lock()
+        self._building: dict[tuple, threading.Lock] = {}
+
+    def get(self, store: Store, run_id: str, digest: str | None):
+        key = (str(store.path), run_id, digest)
+        with self._lock:
+            if key in self._items:
+                self._items.move_to_end(key)
+                return self._items[key]
+            build = self._building.setdefault(key, threading.Lock())
+        with build:
+            with self._lock:
+                if key in self._items:
+                    return self._items[key]
+            trials, _, kwargs = _study_inputs(store, run_id)
+            scans = _study().scans(trials, **kwargs)
+            with self._lock:
+                self._items[key] = scans
+                self._building.pop(key, None)
+                while len(self._items) > self.size:
+                    self._items.popitem(last=False)
+            return scans
+
+
+SCANS = _Scans()
 
 
 def _contrast_conditions(expr: str, proto: dict) -> list[str]:
@@ -475,14 +516,15 @@ def _get_map(store: Store, run_id: str, name: str, t_s: float | None, keep: bool
         img = _stored_map(store, run_id, name, data)
         if img is not None:  # e.g. after a restart: no need to analyse the run again (seconds)
             return img
-    res = CACHE.get(store, run_id)
-    if name == "bold":
+    if name == "bold":  # the analysis's scans, or (not analysed in this process) the same alone
+        res = CACHE.peek(run_id) or SCANS.get(store, run_id, store.run_digest(run_id))
         times = _list(_get(res, "frame_times_s")) or [0.0]
         if t_s is None:
             t_s = times[len(times) // 2]
         if not (math.isfinite(t_s) and times[0] - 1e-9 <= t_s <= times[-1] + 1e-9):
             raise UserError(f"t={t_s} is outside the run's scans ({times[0]:.1f}..{times[-1]:.1f} s)")
         return res.bold_at(float(t_s)) if hasattr(res, "bold_at") else res["bold_at"](float(t_s))
+    res = CACHE.get(store, run_id)
     maps = _get(res, "maps") or {}
     if name not in maps:
         raise NotFound(f"no map {name!r} in this run; maps: {', '.join(sorted(maps)) or 'none'}, bold")

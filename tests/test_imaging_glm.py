@@ -228,3 +228,20 @@ def test_group_of_subjects_gives_random_effects_statistics():
     np.testing.assert_allclose(stats.norm.sf(z), p, rtol=1e-6)
     with pytest.raises(UserError, match="subjects"):
         study.analyse(synthetic_trials(n=2), design={"subjects": 0})
+
+
+@pytest.mark.parametrize("subjects", [1, 3])
+def test_the_scans_alone_are_the_analysis_scans_bit_for_bit(subjects):
+    """study.scans (what the server simulates for BOLD slices when a run's analysis is not in
+    memory) gives the first subject's scans of study.analyse exactly, without the GLM."""
+    trials = synthetic_trials(aip=(1.0, 0.3), n=3)
+    design = {"kind": "block", "subjects": subjects, "voxel_mm": 4}
+    full = study.analyse(trials, design=design, contrasts=["precision - power"], seed=4, snr=1.5)
+    alone = study.scans(trials, design=design, seed=4, snr=1.5)
+    assert np.array_equal(alone.frame_times_s, full.frame_times_s)
+    for t_s in (0.0, full.frame_times_s[len(full.frame_times_s) // 2], full.frame_times_s[-1], 7.3):
+        a, b = alone.bold_at(t_s), full.bold_at(t_s)
+        assert np.array_equal(a.affine, b.affine)
+        assert np.asarray(a.dataobj).tobytes() == np.asarray(b.dataobj).tobytes(), t_s
+    other = study.scans(trials, design=design, seed=5, snr=1.5)  # the seed does matter
+    assert not np.array_equal(np.asarray(other.bold_at(0.0).dataobj), np.asarray(alone.bold_at(0.0).dataobj))

@@ -421,11 +421,14 @@ def test_a_url_being_drawn_is_found_by_its_query_string(analysed, monkeypatch):
 def test_after_a_restart_stored_maps_are_drawn_without_analysing_the_run_again(analysed, monkeypatch):
     """A server that does not hold the run's analysis (a restart) draws its activation, t and z
     maps from the maps stored with it (the same bytes), prepares the others in the background
-    from the store, and analyses the run again only for BOLD, whose scans need it."""
+    from the store, and draws BOLD from the first subject's scans simulated alone (the same
+    bytes): the run is never analysed again."""
     store, run_id = analysed
     names = [n for n in results.stored_analysis(store, run_id)["maps"] if n != "bold"]
     want = {n: _plain(store, run_id, n, "axial", "20") for n in names}
     want_bold = _plain(store, run_id, "bold", "coronal", "-10")
+    times = results.stored_analysis(store, run_id)["frame_times_s"]
+    want_scan = _plain(store, run_id, "bold", "axial", "20", times[2])
     monkeypatch.setattr(results, "PNG_CACHE", results._PngCache())
     monkeypatch.setattr(results, "PREPARED", results._PreparedMaps())
     results.CACHE.drop(run_id)
@@ -439,6 +442,8 @@ def test_after_a_restart_stored_maps_are_drawn_without_analysing_the_run_again(a
     assert analyses == [] and results.CACHE.peek(run_id) is None
     with pytest.raises(NotFound):
         results.slice_png(store, run_id, "t:nothing", "axial")
+    monkeypatch.setattr(results, "SCANS", results._Scans())
     assert results.slice_png(store, run_id, "bold", "coronal", "-10") == want_bold
-    assert len(analyses) == 1  # BOLD needs the analysis
+    assert analyses == [] and len(results.SCANS._items) == 1  # the scans alone, no analysis
+    assert results.slice_png(store, run_id, "bold", "axial", "20", times[2]) == want_scan
     results.PREPARED.stop()

@@ -328,18 +328,9 @@ def _subject_scans(signal_area, P, sd, d, grid, mask, rng, amplitude=None):
     return Y
 
 
-def simulate_and_fit(run: Run, contrasts, design: dict | None = None, seed: int = 0,
-                     snr: float = 1.0, p_threshold: float = 0.001, correction: str = "fdr",
-                     fdr_alpha: float = 0.05, cluster_min_voxels: int = 2,
-                     library=None, condition_maps: bool = True) -> StudyResult:
-    """BOLD simulation + GLM for a run (the part shared by ``analyse`` and ``fri glm``).
-
-    ``design["subjects"] = N > 1`` simulates N subjects (the same trials; their own noise and
-    an area amplitude varying by ``subject_sd`` between subjects), fits each, and reports the
-    random-effects group statistics (one-sample t of the subjects' effects, dof N - 1).
-    """
-    from scipy import stats
-
+def _simulation(run: Run, design: dict | None, snr: float, library=None):
+    """What every subject's scans are made from: the design, the noise sd, the scan times, the
+    grid and brain mask, the placed areas' profiles and their noise-free BOLD (scans x areas)."""
     d = _design(design)
     sd = bold.snr_to_sd(snr)
     library = library if library is not None else locations.load_library()
@@ -357,6 +348,59 @@ def simulate_and_fit(run: Run, contrasts, design: dict | None = None, seed: int 
     cols = [run.area_keys.index(k) for k in placed]
     fine_bold = bold.convolve(run.neural[:, cols], kind=d["hrf"])
     area_bold = bold.sample(run.fine_t_s, fine_bold, frame_times)  # (scans, areas)
+    return d, sd, library, frame_times, grid, mask, placed, unplaced, P, area_bold
+
+
+def _subject(subject: int, seed: int, area_bold, P, sd, d, grid, mask) -> np.ndarray:
+    """Subject ``subject``'s scans, from its own seeded stream (subject 0 keeps the
+    single-subject stream, so subjects=1 is the plain analysis)."""
+    key = [int(seed), 0xB01D] + ([subject] if subject else [])
+    rng = np.random.default_rng(np.random.SeedSequence(key))
+    amplitude = None
+    if d["subjects"] > 1:
+        amplitude = np.clip(1.0 + d["subject_sd"] * rng.standard_normal(P.shape[0]), 0, None)
+    return _subject_scans(area_bold, P, sd, d, grid, mask, rng, amplitude)
+
+
+@dataclass
+class Scans:
+    """The first subject's simulated scans alone (what :meth:`StudyResult.bold_at` shows),
+    without fitting anyone: :func:`scans` gives them in a fraction of an analysis's time."""
+
+    frame_times_s: np.ndarray
+    _grid: template.Grid = field(repr=False, default=None)
+    _mask: np.ndarray = field(repr=False, default=None)
+    _Y: np.ndarray = field(repr=False, default=None)
+
+    def bold_at(self, t_s: float):
+        return StudyResult.bold_at(self, t_s)
+
+
+def scans(trials, design: dict | None = None, seed: int = 0, snr: float = 1.0,
+          library=None) -> Scans:
+    """The scans :func:`analyse` would simulate for its first subject, bit for bit (the same
+    run, the same streams), without the GLM: ``scans(...).bold_at(t)`` is ``analyse(...).bold_at(t)``."""
+    run = build_run(trials, design, seed)
+    d, sd, _, frame_times, grid, mask, _, _, P, area_bold = _simulation(run, design, snr, library)
+    Y = _subject(0, seed, area_bold, P, sd, d, grid, mask)
+    return Scans(frame_times_s=frame_times, _grid=grid, _mask=mask, _Y=Y)
+
+
+def simulate_and_fit(run: Run, contrasts, design: dict | None = None, seed: int = 0,
+                     snr: float = 1.0, p_threshold: float = 0.001, correction: str = "fdr",
+                     fdr_alpha: float = 0.05, cluster_min_voxels: int = 2,
+                     library=None, condition_maps: bool = True) -> StudyResult:
+    """BOLD simulation + GLM for a run (the part shared by ``analyse`` and ``fri glm``).
+
+    ``design["subjects"] = N > 1`` simulates N subjects (the same trials; their own noise and
+    an area amplitude varying by ``subject_sd`` between subjects), fits each, and reports the
+    random-effects group statistics (one-sample t of the subjects' effects, dof N - 1).
+    """
+    from scipy import stats
+
+    d, sd, library, frame_times, grid, mask, placed, unplaced, P, area_bold = \
+        _simulation(run, design, snr, library)
+    n_scans = len(frame_times)
 
     conditions = sorted(run.events["trial_type"].unique())
     X = glm.design_matrix(frame_times, run.events, hrf=d["hrf"])
@@ -369,13 +413,7 @@ def simulate_and_fit(run: Run, contrasts, design: dict | None = None, seed: int 
     first = {}
     Y_area_sum = np.zeros((n_scans, len(placed)))
     for subject in range(n_subjects):
-        # subject 0 keeps the single-subject stream, so subjects=1 is the plain analysis
-        key = [int(seed), 0xB01D] + ([subject] if subject else [])
-        rng = np.random.default_rng(np.random.SeedSequence(key))
-        amplitude = None
-        if n_subjects > 1:
-            amplitude = np.clip(1.0 + d["subject_sd"] * rng.standard_normal(len(placed)), 0, None)
-        Y = _subject_scans(area_bold, P, sd, d, grid, mask, rng, amplitude)
+        Y = _subject(subject, seed, area_bold, P, sd, d, grid, mask)
         voxel_fit = glm.fit(Y, X, conditions)
         Y_area = Y @ weights.T
         Y_area_sum += Y_area
