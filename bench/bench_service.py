@@ -236,12 +236,15 @@ DRAW_PROCESSES: int | None = None  # --draw-processes: passed to fri serve (None
 
 def _children_rss_mb(pid: int) -> dict:
     """The server's child processes (trial workers, slice drawers): how many, and their RSS."""
-    try:
-        kids = [int(k) for k in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-    except OSError:
-        return {}
+    kids = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):  # each thread's children: the trial pool
+        try:                                          # is started from the dispatcher thread
+            kids.update(int(k) for k in (task / "children").read_text().split())
+        except OSError:
+            pass
     rss = [_rss_mb(k).get("VmRSS", 0.0) for k in kids if Path(f"/proc/{k}").exists()]
-    return {"processes": len(rss), "VmRSS_total": round(sum(rss), 1)}
+    return {"processes": len(rss), "VmRSS_total": round(sum(rss), 1),
+            "VmRSS_each": sorted(rss, reverse=True)}
 
 
 def _start_server(workers: int, env: dict | None = None, data: Path | None = None):
