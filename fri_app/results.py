@@ -654,6 +654,16 @@ class _PngCache:
                 with self._lock:
                     self._keys.pop(key, None)
 
+    def set_threads(self, n: int) -> None:
+        """Draw on ``n`` threads from now on (drawings already queued finish on the old ones)."""
+        old = None
+        with self._lock:
+            if n != self._n_slots:
+                self._n_slots = n
+                old, self._drawers = self._drawers, None
+        if old is not None:
+            old.shutdown(wait=False)
+
     def future(self, key: tuple, render) -> cf.Future:
         """The PNG as a future, drawn on the drawing threads in the order asked (the server's
         path: ``asyncio.wrap_future`` it). A failed drawing fails every waiter and is not kept."""
@@ -1059,6 +1069,7 @@ def use_draw_processes(n: int) -> _DrawProcesses | None:
     """Draw new slices in ``n`` processes from now on (0: in the calling thread, the default);
     the previous processes, if any, are stopped."""
     global DRAWERS
+    PNG_CACHE.set_threads(max(2, n))  # a drawing thread per drawing process
     old, DRAWERS = DRAWERS, (_DrawProcesses(n) if n > 0 else None)
     if old is not None:
         old.stop()

@@ -386,10 +386,11 @@ def test_the_server_starts_and_stops_its_drawing_processes(tmp_path):
 
     from fri_app.api.app import create_app
 
-    with TestClient(create_app(tmp_path, workers=1, draw_processes=1)) as client:
+    with TestClient(create_app(tmp_path, workers=1, draw_processes=3)) as client:
         assert client.get("/api/health").status_code == 200
         drawers = results.DRAWERS
-        assert drawers is not None and len(drawers.pids()) == 1
+        assert drawers is not None and len(drawers.pids()) == 3
+        assert results.PNG_CACHE._n_slots == 3  # a drawing thread for each
         pid = drawers.pids()[0]
         assert os.path.exists(f"/proc/{pid}")
     assert results.DRAWERS is None
