@@ -280,6 +280,8 @@ def analysis_json(store: Store, run_id: str, res) -> dict:
         "area_stats": _get(res, "area_stats") or {},
         "clusters": _get(res, "clusters") or {},
         "maps": sorted((_get(res, "maps") or {}).keys()) + ["bold"],
+        # each analysed trial's onset on the study clock, in study_trials' order
+        "trial_onsets_s": _list(_get(res, "trial_onsets_s")),
     }
     data["summary"] = summarise(run, rows, data)
     return data

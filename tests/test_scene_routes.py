@@ -134,6 +134,52 @@ def test_trials_are_placed_on_the_study_clock_where_the_study_put_them(design):
         assert s["onset_s"] + s["duration_s"] == pytest.approx(on[-1], abs=bold.FINE_DT_S + 1e-6)
 
 
+@pytest.mark.parametrize("order", ["shuffle", "alternate"])
+def test_the_study_says_where_it_put_each_trial_and_the_timeline_uses_it(order, tmp_path):
+    """study.build_run's trial_onsets_s are where each trial's own area turns on, also when
+    the blocks are shuffled (which place_trials cannot tell); the timeline route reads them from
+    the stored analysis."""
+    from fri_app.api import scene_routes
+    from fri_app.brain_atlas import bold, study
+
+    design = {"kind": "block", "tr_s": 2.0, "rest_s": 6.0, "trials_per_block": 2, "order": order}
+    trials = []
+    for i, (cond, dur) in enumerate([("a", 1.0), ("b", 1.5), ("a", 2.0), ("b", 1.0), ("a", 1.2),
+                                     ("b", 0.8), ("a", 0.9), ("b", 1.1)]):
+        t = np.round(np.arange(0.0, dur + 1e-9, 0.05), 3)
+        trials.append({"condition": cond, "t_s": t.tolist(), "areas": {f"V1_{i}": np.ones(t.size).tolist()}})
+    run = study.build_run(trials, design=design, seed=3)
+    assert len(run.trial_onsets_s) == len(trials)
+    for i, onset in enumerate(run.trial_onsets_s):
+        on = run.fine_t_s[run.neural[:, run.area_keys.index(f"V1_{i}")] > 0]
+        assert onset == pytest.approx(on[0], abs=bold.FINE_DT_S + 1e-6), i
+    if order == "shuffle":  # what the events alone gave: shuffled blocks put trials elsewhere
+        placed = [{"index": i, "condition": tr["condition"], "duration_s": tr["t_s"][-1]}
+                  for i, tr in enumerate(trials)]
+        slot = study.trial_slot_s(design, [p["duration_s"] for p in placed])
+        guessed = {g["trial"]: g["onset_s"] for g in scene_routes.place_trials(
+            placed, run.events.to_dict("records"), bold.FINE_DT_S, slot)}
+        assert any(abs(guessed[i] - o) > 0.1 for i, o in enumerate(run.trial_onsets_s))
+    # the route, on a real store: trials as stored, onsets as the analysis stored them
+    import json
+
+    from fri_app.store import Store
+
+    store = Store(tmp_path)
+    proto = protocol.load("quick")
+    proto["design"] = {**proto["design"], **design}
+    run_id = store.create_run(proto, seed=3, trials_per_condition=4, n_trials=len(trials))
+    for i, tr in enumerate(trials):
+        store.put_trial(run_id, {"index": 10 + i, "condition": tr["condition"], "repetition": i // 2,
+                                 "inputs": {}}, "done", {"timeseries": {"t_s": tr["t_s"]}}, {}, "x")
+    store.put_artifact(run_id, "analysis.json", "application/json", json.dumps(
+        {"frame_times_s": [0.0, 2.0], "events": [], "trial_onsets_s": run.trial_onsets_s}).encode())
+    segments = scene_routes.timeline(run_id, store)["segments"]
+    assert {s["trial"]: s["onset_s"] for s in segments} == \
+        {10 + i: round(o, 3) for i, o in enumerate(run.trial_onsets_s)}
+    assert [s["onset_s"] for s in segments] == sorted(s["onset_s"] for s in segments)
+
+
 @pytest.mark.parametrize("view,xyz,convention", [("axial", (-40, -40, 44), "neurological"),
                                                   ("sagittal", (-38, -44, 50), "neurological"),
                                                   ("coronal", (-40, -40, 44), "radiological")])

@@ -639,9 +639,15 @@ def timeline(run_id: str = RunId, store=Depends(get_store)) -> dict:
         if t["status"] == "done" and times:
             trials.append({"index": t["index"], "condition": t["condition"],
                            "duration_s": float(times[-1] - times[0])})
-    design = {k: v for k, v in (run["protocol"].get("design") or {}).items() if k != "snr"}
-    slot = study.trial_slot_s(design, [t["duration_s"] for t in trials])
-    segments = place_trials(trials, data.get("events") or [], bold.FINE_DT_S, slot)
+    onsets = data.get("trial_onsets_s") or []
+    if len(onsets) == len(trials) and trials:  # where the study put each trial (since 17:40 UTC)
+        segments = sorted(({"trial": t["index"], "condition": t["condition"], "onset_s": round(float(o), 3),
+                            "duration_s": t["duration_s"]} for t, o in zip(trials, onsets)),
+                          key=lambda seg: seg["onset_s"])
+    else:  # an analysis stored before: worked out from its events
+        design = {k: v for k, v in (run["protocol"].get("design") or {}).items() if k != "snr"}
+        slot = study.trial_slot_s(design, [t["duration_s"] for t in trials])
+        segments = place_trials(trials, data.get("events") or [], bold.FINE_DT_S, slot)
     tr = float(frame_times[1] - frame_times[0]) if len(frame_times) > 1 else None
     return {"run": run_id, "duration_s": float(frame_times[-1]) if frame_times else 0.0, "tr_s": tr,
             "segments": segments}

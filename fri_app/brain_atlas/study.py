@@ -60,6 +60,7 @@ class Run:
     events: pd.DataFrame
     duration_s: float
     mean_levels: dict[str, dict[str, float]] = field(default_factory=dict)  # cond -> area -> lvl
+    trial_onsets_s: list[float] = field(default_factory=list)  # per trial given, in that order
 
 
 def _design(design: dict | None) -> dict:
@@ -205,7 +206,10 @@ def build_run(trials, design: dict | None = None, seed: int = 0) -> Run:
             sums.setdefault(tr["condition"], {}).setdefault(key, []).append(
                 float(np.mean(v)) if v is not None else 0.0)
     mean_levels = {c: {k: float(np.mean(v)) for k, v in per.items()} for c, per in sums.items()}
-    return Run(fine_t, neural, area_keys, pd.DataFrame(events), duration, mean_levels)
+    onsets = [0.0] * len(trials)
+    for onset, i in placements:
+        onsets[i] = round(float(onset), 3)
+    return Run(fine_t, neural, area_keys, pd.DataFrame(events), duration, mean_levels, onsets)
 
 
 def run_from_series(t_s, areas: dict, events, tail_s: float = 16.0) -> Run:
@@ -251,6 +255,7 @@ class StudyResult:
     _mask: np.ndarray = field(repr=False, default=None)
     _Y: np.ndarray = field(repr=False, default=None)
     coarse_maps: dict = field(repr=False, default_factory=dict)
+    trial_onsets_s: list[float] = field(default_factory=list)  # each trial's onset, as given
 
     def bold_at(self, t_s: float):
         """The simulated scan nearest ``t_s`` as % change from each voxel's mean (coarse grid)."""
@@ -476,7 +481,8 @@ def simulate_and_fit(run: Run, contrasts, design: dict | None = None, seed: int 
         settings={**d, "snr": float(snr), "seed": int(seed), "noise_sd_pct": sd,
                   "n_voxels": int(mask.sum()), "transform": transforms.DESCRIPTIONS[
                       transforms.DEFAULT_METHOD]},
-        _grid=grid, _mask=mask, _Y=Y_first, coarse_maps=coarse_maps)
+        _grid=grid, _mask=mask, _Y=Y_first, coarse_maps=coarse_maps,
+        trial_onsets_s=list(run.trial_onsets_s))
 
 
 def _cluster_table(z_vol, t_vol, zthr, min_voxels, grid, mask, placed, P, library) -> list[dict]:
