@@ -997,8 +997,16 @@ class _DrawProcesses:
         self._lock = threading.Lock()
         self._stopped = False
         self.replaced = 0
+        errors = []
         for _ in range(n):
-            self._add()
+            try:
+                self._add()
+            except Exception as err:  # noqa: BLE001 — fewer drawers; none: the caller is told
+                errors.append(err)
+        if errors and not self._all:
+            raise errors[0]
+        for err in errors:
+            log.warning("could not start a slice-drawing process: %s", err)
 
     def _add(self) -> None:
         drawer = _Drawer()
@@ -1018,6 +1026,10 @@ class _DrawProcesses:
 
         planes = render.planes_for(img, view, cut)  # a bad cut raises here, in the server
         job = (planes, view, cut, threshold, convention)
+        with self._lock:
+            none_left = not self._all
+        if none_left:  # every drawer failed and none could be started again
+            return render.view_png(*job)
         try:
             drawer = self._idle.get(timeout=self.timeout_s)
         except queue.Empty:
@@ -1054,7 +1066,10 @@ class _DrawProcesses:
             self.replaced += 1
         drawer.stop()
         if not stopped:
-            self._add()
+            try:
+                self._add()
+            except Exception as err:  # noqa: BLE001 — one drawer fewer; the server draws meanwhile
+                log.warning("could not start a slice-drawing process: %s", err)
 
     def stop(self) -> None:
         with self._lock:
@@ -1072,7 +1087,14 @@ def use_draw_processes(n: int) -> _DrawProcesses | None:
     the previous processes, if any, are stopped."""
     global DRAWERS
     PNG_CACHE.set_threads(max(2, n))  # a drawing thread per drawing process
-    old, DRAWERS = DRAWERS, (_DrawProcesses(n) if n > 0 else None)
+    new = None
+    if n > 0:
+        try:
+            new = _DrawProcesses(n)
+        except Exception as err:  # noqa: BLE001 — e.g. no processes left: draw in the server
+            log.warning("could not start %d slice-drawing processes (%s): slices are drawn in the "
+                        "server", n, err)
+    old, DRAWERS = DRAWERS, new
     if old is not None:
         old.stop()
     return DRAWERS

@@ -448,3 +448,20 @@ def test_after_a_restart_stored_maps_are_drawn_without_analysing_the_run_again(a
     assert analyses == [] and len(results.SCANS._items) == 1  # the scans alone, no analysis
     assert results.slice_png(store, run_id, "bold", "axial", "20", times[2]) == want_scan
     results.PREPARED.stop()
+
+
+def test_no_drawing_process_to_be_had_means_drawing_in_the_server(analysed, monkeypatch):
+    """If drawing processes cannot be started (say the machine has no processes left), the
+    server says so and draws in its own threads: the same bytes, no error, no wait."""
+    store, run_id = analysed
+
+    def no_process(self):
+        raise OSError("Resource temporarily unavailable")
+
+    monkeypatch.setattr(results._Drawer, "__init__", no_process)
+    monkeypatch.setattr(results, "PNG_CACHE", results._PngCache())
+    assert results.use_draw_processes(2) is None and results.DRAWERS is None
+    name = [n for n in results.stored_analysis(store, run_id)["maps"] if n != "bold"][0]
+    t0 = time.time()
+    png = results.slice_future(store, run_id, name, "sagittal", "30").result(timeout=60)
+    assert png == _plain(store, run_id, name, "sagittal", "30") and time.time() - t0 < 20
