@@ -235,6 +235,9 @@ def test_run_the_quick_protocol_and_replay_it(server, browser, tmp_path):
     page.select_option("#trial-select", str(status["trials"][0]["index"]))
     page.wait_for_function("document.querySelector('#scene-caption').textContent.startsWith('trial #0')")
     close_viser_notice(frame)
+    # the scrubber spans the stored trial (seconds), not how far the followed running trial had
+    # got when it was last shown under the same number (once 0.1 s)
+    page.wait_for_function("Number(document.querySelector('#scrubber').max) > 1.0", timeout=30_000)
     duration = float(page.evaluate("document.querySelector('#scrubber').max"))
     assert duration > 1.0
     # Early: still looking. Late: well into the reach (the arm holds still while the brain plans).

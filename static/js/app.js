@@ -43,6 +43,7 @@ async function init() {
     plots.setTrial(trial.index);
     setTimeline();
   };
+  scene.onDurationChanged = () => setTimeline();  // the scrubber spans the trial as now known
   try {
     const health = await get("/api/health");
     $("health").textContent = `service ${health.status ?? "ok"}${health.version ? " · v" + health.version : ""}`;

@@ -36,6 +36,7 @@ export class Scene {
     this.lastSeek = -Infinity;
     this.seeks = 0;         // seeks answered (bench/bench_dashboard.py reads it)
     this.onTrialChanged = null;
+    this.onDurationChanged = null;  // the shown trial's length changed (a running one growing)
     trialSelect.addEventListener("change", () => this.seek(Number(trialSelect.value), 0));
   }
 
@@ -104,7 +105,12 @@ export class Scene {
         const res = await post("/api/scene/show", { run: this.runId, trial, t_s: Math.max(0, t) });
         this.shown = res;
         this.seeks += 1;
-        this.duration = Number(res.duration_s ?? 0);
+        const duration = Number(res.duration_s ?? 0);
+        // the same trial, grown: a followed running trial's duration is how far it has got, and
+        // the stored trial shown next under the same number has its whole length
+        const grown = key === this.loadedKey && duration !== this.duration;
+        this.duration = duration;
+        if (grown) this.onDurationChanged?.(duration);
         if (key !== this.loadedKey) {
           this.loadedKey = key;
           this.trialIndex = trial;
