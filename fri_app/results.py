@@ -82,25 +82,39 @@ class _Cache:
         self._lock = threading.Lock()
         self._building: dict[str, threading.Lock] = {}
 
-    def get(self, store: Store, run_id: str):
+    def _built(self, key, build, after=None):
+        """The item for ``key``, built once (others asking meanwhile wait for that build);
+        ``after(item)`` runs once it is kept."""
         with self._lock:
-            if run_id in self._items:
-                self._items.move_to_end(run_id)
-                return self._items[run_id]
-            build_lock = self._building.setdefault(run_id, threading.Lock())
+            if key in self._items:
+                self._items.move_to_end(key)
+                return self._items[key]
+            build_lock = self._building.setdefault(key, threading.Lock())
         with build_lock:
             with self._lock:
-                if run_id in self._items:
-                    return self._items[run_id]
-            res = _analyse(store, run_id)
-            fresh = dict(_get(res, "maps") or {})  # still in memory: _slim moves them to the store
-            _slim(store, run_id, res)
+                if key in self._items:
+                    return self._items[key]
+            item = build()
             with self._lock:
-                self._items[run_id] = res
+                self._items[key] = item
+                self._building.pop(key, None)
                 while len(self._items) > self.size:
                     self._items.popitem(last=False)
-            PREPARED.schedule(store, run_id, images=fresh)  # ready to draw before it is asked
+            if after is not None:
+                after(item)
+            return item
+
+    def get(self, store: Store, run_id: str):
+        fresh: dict = {}
+
+        def build():
+            res = _analyse(store, run_id)
+            fresh.update(_get(res, "maps") or {})  # still in memory: _slim moves them to the store
+            _slim(store, run_id, res)
             return res
+
+        # its maps ready to draw before they are asked
+        return self._built(run_id, build, lambda res: PREPARED.schedule(store, run_id, images=fresh))
 
     def peek(self, run_id: str):
         """The analysis if it is in memory, else None (never analyses)."""
@@ -203,35 +217,16 @@ def _analyse(store: Store, run_id: str):
     return _study().analyse(trials, contrasts=contrasts, **kwargs)
 
 
-class _Scans:
+class _Scans(_Cache):
     """The BOLD scans of runs whose analysis is not in memory (after a restart): ``study.scans``,
     the first subject simulated alone (~1 s instead of the whole analysis); the last two."""
 
-    def __init__(self, size: int = 2) -> None:
-        self.size = size
-        self._items: OrderedDict[tuple, Any] = OrderedDict()
-        self._lock = threading.Lock()
-        self._building: dict[tuple, threading.Lock] = {}
-
     def get(self, store: Store, run_id: str, digest: str | None):
-        key = (str(store.path), run_id, digest)
-        with self._lock:
-            if key in self._items:
-                self._items.move_to_end(key)
-                return self._items[key]
-            build = self._building.setdefault(key, threading.Lock())
-        with build:
-            with self._lock:
-                if key in self._items:
-                    return self._items[key]
+        def build():
             trials, _, kwargs = _study_inputs(store, run_id)
-            scans = _study().scans(trials, **kwargs)
-            with self._lock:
-                self._items[key] = scans
-                self._building.pop(key, None)
-                while len(self._items) > self.size:
-                    self._items.popitem(last=False)
-            return scans
+            return _study().scans(trials, **kwargs)
+
+        return self._built((str(store.path), run_id, digest), build)
 
 
 SCANS = _Scans()
