@@ -67,7 +67,16 @@ def tell_ended(sink: FrameSink | None) -> None:
 class Recorder:
     """Samples every population's synaptic activity and every area's signal at a fixed step of
     simulated time, with the geoms' poses, and gives each sample to ``frame_sink`` (a live viewer)
-    as a :class:`LiveFrame`."""
+    as a :class:`LiveFrame`.
+
+    The samples go into numpy arrays, a row a sample (the populations' exc, inh and local as
+    float64 rounded to 6 decimals, because the areas' signals are summed from them exactly as the
+    result reports them; the geoms' poses and the robot's state as float32, which is finer than
+    the decimals they are reported with); :meth:`areas`, :meth:`modules`, :attr:`series`,
+    :meth:`geom_series` and :meth:`robot_series` give the result's lists once, at the end.
+    The sensing that runs while the body moves (``tick_hooks``) is the brain's and goes by
+    :meth:`tick`, at its own step, whatever the recording step.
+    """
 
     def __init__(self, circuit: Circuit, sim: Any, dt_s: float, frame_sink: FrameSink | None = None) -> None:
         self.circuit = circuit
@@ -76,17 +85,24 @@ class Recorder:
         self.dt_s = dt_s
         self.owner = {key: (name, h) for name, spec in connectome.modules.items()
                       for h, key in zip(spec.hemispheres, spec.populations)}
+        self.keys = list(self.owner)
+        self.column = {key: j for j, key in enumerate(self.keys)}
         self.local: dict[str, float] = dict.fromkeys(self.owner, 0.0)
         self.afferent: dict[str, float] = dict.fromkeys(self.owner, 0.0)
         self.quantities: dict[str, Mapping[str, Any]] = {}
         self.t_s: list[float] = []
-        self.series = {key: {"exc": [], "inh": [], "local": []} for key in self.owner}
+        self._syn = np.zeros((_FIRST_ROWS, 3, len(self.keys)))  # a sample: exc, inh, local per population
         self.members = {key: [k for k, (m, h) in self.owner.items() if f"{connectome.modules[m].area}_{h}" == key]
                         for key in connectome.area_keys()}
+        self._member_cols = {key: [self.column[k] for k in members] for key, members in self.members.items()}
         self.reference = area_reference(connectome)
-        self.geoms: dict[str, list[list[float]]] = {}
+        self.geom_names: list[str] | None = None
+        self._geoms = np.zeros((0, 0, 7), np.float32)
+        self._hand = np.zeros((_FIRST_ROWS, 3), np.float32)
+        self.fingers: list[str] | None = None
+        self._ext = np.zeros((_FIRST_ROWS, 0), np.float32)
+        self._lift = np.zeros(_FIRST_ROWS)  # NaN where the height meant nothing (a diverged physics)
         self.tick_hooks: list[Any] = []
-        self.robot: dict[str, Any] = {"hand_mm": [], "extensions_mm": {}, "object_lift_mm": []}
         self.pending_vision: list[int] = []  # sample indices taken while the visual brain worked
         self.frame_sink = frame_sink
         self.key_next = False  # the next sample is a key frame for a live viewer
@@ -114,34 +130,59 @@ class Recorder:
                 self.circuit.rates[key] = 0.0
 
     # -- sampling ---------------------------------------------------------------------------------
-    def __call__(self, t_s: float) -> None:
+    def tick(self, t_s: float) -> None:
+        """The brain's sensing at ``t_s`` (the tick hooks): an observer of its own."""
         for hook in self.tick_hooks:
             hook(t_s)
+
+    def __call__(self, t_s: float) -> None:
+        i = len(self.t_s)
+        self._room(i + 1)
         self.t_s.append(round(float(t_s), 6))
-        for key in self.owner:
-            s = self.series[key]
-            s["exc"].append(0.0), s["inh"].append(0.0), s["local"].append(0.0)
-        self._synapses(len(self.t_s) - 1, float(t_s))
-        for gname, pose in self.sim.geom_poses().items():
-            self.geoms.setdefault(gname, []).append([round(float(v), 5) for v in pose])
-        self._sample_robot()
+        self._synapses(i, float(t_s))
+        self._sample_geoms(i)
+        self._sample_robot(i)
         if self.in_vision:
-            self.pending_vision.append(len(self.t_s) - 1)
+            self.pending_vision.append(i)
         if self.frame_sink is not None:
             frame: LiveFrame = {"t_s": self.t_s[-1], "areas": self.current_areas(),
-                                "geoms": {g: poses[-1] for g, poses in self.geoms.items()}, "key": self.key_next,
+                                "geoms": self.current_geoms(), "key": self.key_next,
                                 "contacts": [e for e in self.events if e.get("event") == "contact"]}
             self.key_next = False
             self.frame_sink(frame)
 
+    def _room(self, rows: int) -> None:
+        """Arrays with room for ``rows`` samples (doubled when full: a trial's length is not known)."""
+        have = self._syn.shape[0]
+        if rows <= have:
+            return
+        grow = max(rows, 2 * have)
+
+        def grown(a: np.ndarray) -> np.ndarray:
+            out = np.zeros((grow, *a.shape[1:]), a.dtype)
+            out[:have] = a
+            return out
+
+        self._syn, self._hand, self._ext, self._lift = map(grown, (self._syn, self._hand, self._ext, self._lift))
+        if self._geoms.shape[0]:
+            self._geoms = grown(self._geoms)
+
     def _synapses(self, i: int, t_s: float) -> None:
         """Sample ``i``: every population's exc (afferent + projections), inh and local now."""
-        for key, (name, h) in self.owner.items():
+        row = self._syn[i]
+        for j, (key, (name, h)) in enumerate(self.owner.items()):
             syn = self.circuit.synaptic(name, h, t_s, detail=False)
-            s = self.series[key]
-            s["exc"][i] = round(syn.exc + self.afferent[key], 6)
-            s["inh"][i] = round(syn.inh, 6)
-            s["local"][i] = round(self.local[key], 6)
+            row[0, j] = round(syn.exc + self.afferent[key], 6)
+            row[1, j] = round(syn.inh, 6)
+            row[2, j] = round(self.local[key], 6)
+
+    def _sample_geoms(self, i: int) -> None:
+        poses = self.sim.geom_poses()
+        if self.geom_names is None:
+            self.geom_names = list(poses)
+            self._geoms = np.zeros((self._syn.shape[0], len(self.geom_names), 7), np.float32)
+        if self.geom_names:
+            self._geoms[i] = [poses[g] for g in self.geom_names]
 
     def refill(self, indices: Iterable[int], records: list[ActivationRecord]) -> None:
         """Samples taken while the visual brain worked, rewritten once its records are known: at
@@ -162,42 +203,93 @@ class Recorder:
             self.local[key], self.afferent[key] = local, aff
             self.circuit.rates[key] = local
 
-    def _sample_robot(self) -> None:
+    def _sample_robot(self, i: int) -> None:
         """The robot's state (for the record, not for the brain)."""
         sensors = self.sim.sensors
-        hand = sensors.proprioception()["hand"]["position_mm"]
-        self.robot["hand_mm"].append([round(float(v), 2) for v in hand])
-        for f, e in sensors.finger_extensions_mm().items():
-            self.robot["extensions_mm"].setdefault(f, []).append(round(float(e), 2))
-        lift = float(self.sim.truth.lifted_mm())
-        self.robot["object_lift_mm"].append(round(lift, 2) if math.isfinite(lift) else None)
+        self._hand[i] = sensors.proprioception()["hand"]["position_mm"]
+        ext = sensors.finger_extensions_mm()
+        if self.fingers is None:
+            self.fingers = list(ext)
+            self._ext = np.zeros((self._syn.shape[0], len(self.fingers)), np.float32)
+        if self.fingers:
+            self._ext[i] = [ext[f] for f in self.fingers]
+        self._lift[i] = float(self.sim.truth.lifted_mm())
 
     # -- signals ----------------------------------------------------------------------------------
     def signal(self, key: str, i: int) -> float:
-        s = self.series[key]
-        return s["exc"][i] + s["inh"][i] + C_LOCAL * s["local"][i]
+        exc, inh, local = self._syn[i, :, self.column[key]].tolist()
+        return exc + inh + C_LOCAL * local
+
+    def _signals(self) -> np.ndarray:
+        """Every population's signal per sample (rows: samples), rounded as the result holds it."""
+        s = self._syn[:len(self.t_s)]
+        # exc + inh + C_LOCAL · local in that order (the order of the float additions is the result's)
+        return _round(s[:, 0, :] + s[:, 1, :] + C_LOCAL * s[:, 2, :], 6)
 
     def current_areas(self) -> dict[str, float]:
         """Each area's signal at the latest sample."""
         i = len(self.t_s) - 1
+        s = self._syn[i]
+        row = [round(v, 6) for v in (s[0] + s[1] + C_LOCAL * s[2]).tolist()]
         # the same arithmetic as :meth:`areas`: each population's rounded signal, summed
-        return {key: round(min(1.0, float(np.sum([round(self.signal(k, i), 6) for k in members]))
-                               / self.reference[key]), 6)
-                for key, members in self.members.items()}
+        return {key: round(min(1.0, float(np.sum([row[j] for j in cols])) / self.reference[key]), 6)
+                for key, cols in self._member_cols.items()}
+
+    def current_geoms(self) -> dict[str, list[float]]:
+        """Every geom's pose at the latest sample (as :meth:`geom_series` reports it)."""
+        if not self.geom_names:
+            return {}
+        rows = _round(self._geoms[len(self.t_s) - 1].astype(np.float64), 5).tolist()
+        return dict(zip(self.geom_names, rows))
 
     def modules(self) -> dict[str, list[float]]:
         """Each population's signal, exc + inh + C_LOCAL · local, per sample."""
-        n = len(self.t_s)
-        return {key: [round(self.signal(key, i), 6) for i in range(n)] for key in self.owner}
+        sig = self._signals().T.tolist()
+        return dict(zip(self.keys, sig))
 
     def areas(self) -> dict[str, list[float]]:
         """Each area's signal per sample: the sum of its populations' signals / its reference."""
-        mods = self.modules()
+        sig = self._signals().T
+        n = len(self.t_s)
         out: dict[str, list[float]] = {}
-        for key, members in self.members.items():
-            total = np.sum([mods[k] for k in members], axis=0) if members else np.zeros(len(self.t_s))
-            out[key] = [round(min(1.0, float(v) / self.reference[key]), 6) for v in np.atleast_1d(total)]
+        for key, cols in self._member_cols.items():
+            # contiguous rows: numpy adds them one after another, as it did the result's lists
+            total = np.sum(np.ascontiguousarray(sig[cols]), axis=0) if cols else np.zeros(n)
+            out[key] = _round(np.minimum(1.0, np.atleast_1d(total) / self.reference[key]), 6).tolist()
         return out
+
+    @property
+    def series(self) -> dict[str, dict[str, list[float]]]:
+        """Each population's exc, inh and local per sample (the values were rounded when sampled)."""
+        s = self._syn[:len(self.t_s)].transpose(2, 1, 0).tolist()  # population, part, sample
+        return {key: {"exc": parts[0], "inh": parts[1], "local": parts[2]} for key, parts in zip(self.keys, s)}
+
+    def geom_series(self) -> dict[str, list[list[float]]]:
+        """Each geom's pose per sample: [x, y, z, qw, qx, qy, qz] (world, metres; 5 decimals)."""
+        if not self.geom_names:
+            return {}
+        g = _round(self._geoms[:len(self.t_s)].astype(np.float64), 5).transpose(1, 0, 2).tolist()
+        return dict(zip(self.geom_names, g))
+
+    def robot_series(self) -> dict[str, Any]:
+        """The hand's position, each finger's extension and the object's lift per sample (mm,
+        2 decimals; a lift that meant nothing is None)."""
+        n = len(self.t_s)
+        lift = _round(self._lift[:n], 2)
+        ext = _round(self._ext[:n].astype(np.float64), 2).T.tolist()
+        return {"hand_mm": _round(self._hand[:n].astype(np.float64), 2).tolist(),
+                "extensions_mm": dict(zip(self.fingers or [], ext)),
+                "object_lift_mm": [v if math.isfinite(v) else None for v in lift.tolist()]}
+
+
+_FIRST_ROWS = 128  # a trial's samples at the default step are ~100-130
+
+
+def _round(a: np.ndarray, decimals: int) -> np.ndarray:
+    """Python's ``round`` element by element (correctly rounded; numpy's ``round`` scales and
+    can differ in the last digit), on an array of float64."""
+    flat = [round(v, decimals) for v in a.ravel().tolist()]
+    return np.asarray(flat, dtype=np.float64).reshape(a.shape)
 
 
 def summarise(series: Mapping[str, list[float]]) -> dict[str, dict[str, float]]:

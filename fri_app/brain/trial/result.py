@@ -39,10 +39,10 @@ def build_result(trial: Trial, rec: Recorder, truth: dict[str, Any], connectome:
     modules = rec.modules()
     result["activations"] = summarise(areas)
     result["module_activations"] = summarise(modules)
-    result["timeseries"] = {"t_s": rec.t_s, "areas": areas, "modules": modules, "robot": rec.robot,
+    result["timeseries"] = {"t_s": rec.t_s, "areas": areas, "modules": modules, "robot": rec.robot_series(),
                             "synaptic": rec.series}
     result["events"] = trial.events
-    result["trajectory"] = {"t_s": rec.t_s, "geoms": rec.geoms}
+    result["trajectory"] = {"t_s": rec.t_s, "geoms": rec.geom_series()}
     result["connectome"] = connectome.name
     result["lesion"] = lesion.name if lesion is not None else None
     result["recruitment"] = trial.recruitment

@@ -24,18 +24,25 @@ from fri_app.brain.trial.result import build_result, write_out
 from fri_app.brain.trial.schema import IMAGE_SIZE
 from fri_app.brain.trial.state import Trial
 
+# Simulated seconds between the brain's looks at the body while it moves (M1, SI/SII, the
+# cerebellum, AIP: fri_app.brain.trial.monitor), and the default step of the trial's record (the
+# replay and the dashboard show the record at this step; a benchmark may record more coarsely).
+SENSE_DT_S = 0.05
+RECORD_DT_S = 0.05
+
 if TYPE_CHECKING:
     from fri_app.brain.vision import VisualBrain
 
 
-def run_trial(inputs: TrialInputs, record_dt_s: float = 0.05, out_dir: str | Path | None = None, *,
+def run_trial(inputs: TrialInputs, record_dt_s: float = RECORD_DT_S, out_dir: str | Path | None = None, *,
               frame_sink: FrameSink | None = None, visual_brain: VisualBrain | None = None) -> TrialResult:
     """Run one closed-loop trial and return its result (a JSON-able dict, docs/architecture.md "Trial").
 
     Parameters
     ----------
     inputs : the trial's inputs; :meth:`TrialInputs.check` refuses bad ones with a ``UserError``.
-    record_dt_s : the step of simulated time at which activations and poses are sampled.
+    record_dt_s : the step of simulated time at which activations and poses are recorded (the
+        brain senses every ``SENSE_DT_S`` whatever it is).
     out_dir : when given, ``timeseries.csv`` and the eyes' last images are written there.
     frame_sink : called with every sample as a :class:`LiveFrame` while the trial runs, and its
         ``ended()`` (if it has one) once the simulation is over; the result does not depend on it.
@@ -59,6 +66,9 @@ def run_trial(inputs: TrialInputs, record_dt_s: float = 0.05, out_dir: str | Pat
     truth = _truth(sim, inputs)
     circuit = Circuit(connectome, lesion, rng=np.random.default_rng(int(inputs.seed) + 7919))
     rec = Recorder(circuit, sim, record_dt_s, frame_sink)
+    # The brain senses at its own step, before a sample that falls at the same time is recorded:
+    # the recording step changes what the record holds, never what the trial does.
+    sim.add_observer(rec.tick, every_s=SENSE_DT_S)
     sim.add_observer(rec, every_s=record_dt_s)
     trial = Trial(sim, circuit, rec, inputs, visual_brain or shared_visual_brain())
     rec.events = trial.events  # the same list: a live frame carries the contacts felt so far
