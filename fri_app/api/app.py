@@ -62,7 +62,7 @@ def _open(app: FastAPI, settings: Settings, trial_fn: TrialFn | None) -> None:
     service = RunService(store, results, workers=settings.workers, dask=settings.dask,
                          max_queue=settings.max_queue, trial_fn=trial_fn, warm_workers=settings.warm_workers,
                          trial_timeout_s=settings.trial_timeout_s,
-                         analysis_limit_bytes=settings.analysis_max_bytes())
+                         analysis_limit_bytes=settings.analysis_max_bytes(), record_dt_s=settings.record_dt_s)
     if service.interrupted_at_start:
         log.warning("marked interrupted: %s", ", ".join(service.interrupted_at_start))
     records = TrialRecords(store)

@@ -4,7 +4,7 @@ plan inside it, and the frames a running trial streams to a live viewer.
 The trial builds plain JSON-able dicts; these ``TypedDict`` s say which keys they have and what
 each holds (docs/architecture.md "Trial", docs/motor.md), so a type checker sees the contract
 where the dicts are built, and :func:`validate_trial_result` checks a value at run time (with
-pydantic) where it arrives — the service does so for every result a worker sends back.
+pydantic) where it leaves a process — a worker does so for every result before it sends it.
 
 Numbers the visual brain or an estimate may fail to produce are ``float | None`` (NaN becomes
 null on the way to JSON); keys present only in some trials are ``NotRequired``. The main parts

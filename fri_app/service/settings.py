@@ -39,7 +39,10 @@ class Settings(BaseSettings):
     warm_workers: bool = Field(False, description="start and warm the trial workers before the first run")
     scene_host: str = Field("127.0.0.1", description="bind address of the 3-D scene (viser)")
     scene_port: int = Field(0, ge=0, le=65535, description="port of the 3-D scene (0: any free port)")
-    record_dt_s: float = Field(0.05, gt=0, le=1.0, description="simulated seconds between recorded samples")
+    record_dt_s: float = Field(0.05, gt=0, le=1.0, description="simulated seconds between a trial's recorded "
+                                                               "samples (the replay and the dashboard show "
+                                                               "the default; the brain senses every 0.05 s "
+                                                               "whatever it is)")
     trial_timeout_s: float = Field(600.0, gt=0, le=86400, description="wall-clock seconds a trial may take "
                                                                       "before its worker is killed (timed_out)")
     max_store_mb: float | None = Field(None, gt=0, description="size budget of the store (507 beyond; "

@@ -403,13 +403,21 @@ class Store:
                   outcome: dict | None, digest: str | None, error: str | None = None) -> None:
         """Commit one finished trial (its own transaction: nothing finished is lost on a crash)."""
         wall = None if result is None else result.get("wall_time_s")
+        self.put_packed_trial(run_id, trial, status, None if result is None else pack(result), outcome, digest,
+                              wall, error=error)
+
+    def put_packed_trial(self, run_id: str, trial: dict, status: str, packed: bytes | None,
+                         outcome: dict | None, digest: str | None, wall_time_s: float | None,
+                         error: str | None = None) -> None:
+        """:meth:`put_trial` of a result packed already (a worker's ``PackedTrial``: the zlib'd JSON
+        :func:`unpack` reads), stored as it comes."""
         with self._tx() as db:
             db.execute(
                 "INSERT OR REPLACE INTO trials(run_id, idx, condition, repetition, inputs, status,"
                 " outcome, error, digest, wall_time_s, result, finished_s) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
                 (run_id, trial["index"], trial["condition"], trial["repetition"],
                  json.dumps(trial["inputs"]), status, None if outcome is None else json.dumps(outcome),
-                 error, digest, wall, None if result is None else pack(result), time.time()))
+                 error, digest, wall_time_s, packed, time.time()))
 
     def trial_rows(self, run_id: str) -> list[dict]:
         """Every finished trial without its full result (cheap: for status pages)."""

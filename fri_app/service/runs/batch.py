@@ -1,8 +1,11 @@
 """One run's trials: run what the store does not hold yet, commit each as it finishes, then the
 run digest and the analysis.
 
-Each trial runs in a worker; the parent digests its result and commits it to the store at once,
-so a kill loses only trials in flight, and a resume runs only the trials the store does not hold.
+Each trial runs in a worker, which serialises, digests and compresses its result once
+(``runs.worker.execute_packed``); the parent hands it to one writer thread that commits it to the
+store at once, each trial in its own transaction, so a kill loses only trials in flight (and the
+few milliseconds of one being written), and a resume runs only the trials the store does not
+hold. The parent's own thread only waits for workers and hands out trials.
 Trial seeds come from the protocol (``fri_app.service.protocol.expand``), never from the
 executor, so results do not depend on it or on the number of workers.
 """
@@ -10,13 +13,15 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures as cf
+import queue
+import threading
 import time
 from typing import TYPE_CHECKING, Callable
 
 from fri_app.service import protocol as protocol_mod
 from fri_app.service.analysis import ImagingUnavailable
-from fri_app.service.runs.digest import run_digest, run_settings, trial_digest
-from fri_app.service.runs.worker import TrialFn, outcome_of
+from fri_app.service.runs.digest import run_digest, run_settings
+from fri_app.service.runs.worker import RECORD_DT_S, TrialFn
 from fri_app.service.store import Store
 
 if TYPE_CHECKING:
@@ -26,16 +31,62 @@ if TYPE_CHECKING:
 def execute_run(store: Store, run_id: str, executor, trial_fn: TrialFn | None = None,
                 should_stop: Callable[[], bool] = lambda: False,
                 on_trial: Callable[[dict, dict | None], None] | None = None,
-                trial_timeout_s: float | None = None) -> str:
+                trial_timeout_s: float | None = None, record_dt_s: float = RECORD_DT_S) -> str:
     """Run the trials of ``run_id`` the store does not hold yet; commit each as it finishes.
 
     Returns the final status: ``done`` (every trial stored), ``cancelled`` (``should_stop`` said
     so). A cancel kills the trials in flight (they are not stored: a resume runs them). A trial
     still running ``trial_timeout_s`` after it was handed to a worker is stored ``timed_out`` and
     its worker killed (the others in flight run again). Anything that stops the batch early (the
-    store full, Ctrl-C) kills what is in flight before it is passed on.
+    store full, Ctrl-C) kills what is in flight before it is passed on. ``on_trial(trial, result)``
+    is called (from the writer thread) once a trial is stored; ``result`` holds its ``outcome`` and
+    its ``timeseries`` ``t_s`` and ``areas`` (None for a failed trial). ``record_dt_s``: the step of
+    the trials' record.
     """
-    return _Batch(store, run_id, executor, trial_fn, on_trial, trial_timeout_s).run(should_stop)
+    return _Batch(store, run_id, executor, trial_fn, on_trial, trial_timeout_s, record_dt_s).run(should_stop)
+
+
+class TrialWriter:
+    """The parent's one writer of trials: each commit is its own transaction, taken in the order
+    handed in, on a thread of its own so the parent's main thread goes back to its workers at once.
+    A failed write (the store full) stops the writing; :meth:`check` raises it in the caller's
+    thread, and :meth:`close` waits for what was handed in."""
+
+    def __init__(self, store: Store, on_trial) -> None:
+        self.store, self.on_trial = store, on_trial
+        self.error: BaseException | None = None
+        self._queue: queue.Queue = queue.Queue()
+        self._thread = threading.Thread(target=self._loop, name="fri-trial-writer", daemon=True)
+        self._thread.start()
+
+    def put(self, run_id: str, trial: dict, status: str, packed: bytes | None, outcome: dict | None,
+            digest: str | None, wall_time_s: float | None, error: str | None = None,
+            result: dict | None = None) -> None:
+        self._queue.put((run_id, trial, status, packed, outcome, digest, wall_time_s, error, result))
+
+    def _loop(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self.error is not None:
+                continue  # the store refused a write: the batch stops at its next check
+            run_id, trial, status, packed, outcome, digest, wall, error, result = item
+            try:
+                self.store.put_packed_trial(run_id, trial, status, packed, outcome, digest, wall, error=error)
+                if self.on_trial:
+                    self.on_trial(trial, result)
+            except BaseException as exc:  # noqa: BLE001 — raised in the batch's thread (check)
+                self.error = exc
+
+    def check(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def close(self) -> None:
+        """Write what was handed in, then stop the thread."""
+        self._queue.put(None)
+        self._thread.join()
 
 
 class _Batch:
@@ -44,10 +95,12 @@ class _Batch:
     kills its worker alone fails, the others are run normally."""
 
     def __init__(self, store: Store, run_id: str, executor, trial_fn: TrialFn | None, on_trial,
-                 trial_timeout_s: float | None = None) -> None:
+                 trial_timeout_s: float | None = None, record_dt_s: float = RECORD_DT_S) -> None:
         self.store, self.run_id, self.executor, self.trial_fn, self.on_trial = (
             store, run_id, executor, trial_fn, on_trial)
         self.timeout_s = trial_timeout_s
+        self.record_dt_s = record_dt_s
+        self.writer: TrialWriter | None = None
         run = store.get_run(run_id)
         trials = protocol_mod.expand(run["protocol"], seed=run["seed"],
                                      trials_per_condition=run["trials_per_condition"])
@@ -59,8 +112,14 @@ class _Batch:
         self.solo = False  # the one trial in flight is a suspect running alone
 
     def run(self, should_stop: Callable[[], bool]) -> str:
+        self.writer = TrialWriter(self.store, self.on_trial)
         try:
-            return self._run(should_stop)
+            try:
+                status = self._run(should_stop)
+            finally:
+                self.writer.close()
+            self.writer.check()
+            return status
         except BaseException:
             if self.in_flight:
                 self.executor.kill()
@@ -84,12 +143,14 @@ class _Batch:
             if not self.in_flight:
                 break
             self._collect()
+            self.writer.check()
         return "cancelled" if stopping else "done"
 
     def _submit(self, queue: collections.deque) -> None:
         trial = queue.popleft()
         try:
-            fut = self.executor.submit(trial["inputs"], self.trial_fn, (self.run_id, trial["index"]))
+            fut = self.executor.submit(trial["inputs"], self.trial_fn, (self.run_id, trial["index"]),
+                                       record_dt_s=self.record_dt_s)
         except cf.process.BrokenProcessPool:
             queue.appendleft(trial)  # it never started
             raise
@@ -126,7 +187,7 @@ class _Batch:
                 broken = True
                 continue
             broken = broken or reply.pop("broken", False)
-            _commit(self.store, self.run_id, trial, reply, self.on_trial)
+            _commit(self.writer, self.run_id, trial, reply)
         if not self.in_flight:
             self.solo = False
         if broken:
@@ -144,9 +205,7 @@ class _Batch:
         for fut in late:
             trial = self.in_flight.pop(fut)
             error = f"the trial ran longer than its {self.timeout_s:g} s limit; its worker was killed"
-            self.store.put_trial(self.run_id, trial, "timed_out", None, None, None, error=error)
-            if self.on_trial:
-                self.on_trial(trial, None)
+            self.writer.put(self.run_id, trial, "timed_out", None, None, None, None, error=error)
         for trial in reversed(list(self.in_flight.values())):
             (self.suspects if self.solo else self.todo).appendleft(trial)
         self.in_flight.clear()
@@ -169,7 +228,8 @@ class _Batch:
 
 
 def _checked(reply: dict) -> dict:
-    """A worker's result keeps the trial's contract, or the trial fails saying what was wrong."""
+    """A result that came unpacked (an executor of another kind) keeps the trial's contract, or
+    the trial fails saying what was wrong. (A packed one was checked by its worker.)"""
     from fri_app.brain.contracts import ContractError, validate_trial_result
 
     try:
@@ -179,18 +239,19 @@ def _checked(reply: dict) -> dict:
     return reply
 
 
-def _commit(store: Store, run_id: str, trial: dict, reply: dict, on_trial) -> None:
-    if reply.get("ok"):
+def _commit(writer: TrialWriter, run_id: str, trial: dict, reply: dict) -> None:
+    if reply.get("ok") and "packed" not in reply:
         reply = _checked(reply)
+        if reply.get("ok"):
+            from fri_app.service.runs.worker import serialise_reply
+
+            reply = serialise_reply(reply["result"])
     if reply.get("ok"):
-        result = reply["result"]
-        store.put_trial(run_id, trial, "done", result, outcome_of(result), trial_digest(result))
-        if on_trial:
-            on_trial(trial, result)
+        result = dict(reply["replay"], outcome=reply["outcome"])
+        writer.put(run_id, trial, "done", reply["packed"], reply["outcome"], reply["digest"],
+                   reply["wall_time_s"], result=result)
     else:
-        store.put_trial(run_id, trial, "error", None, None, None, error=reply.get("error"))
-        if on_trial:
-            on_trial(trial, None)
+        writer.put(run_id, trial, "error", None, None, None, None, error=reply.get("error"))
 
 
 def finish_run(store: Store, run_id: str, results: Results) -> str:

@@ -18,9 +18,11 @@ def canonical(obj: Any) -> Any:
 
 
 def trial_digest(result: dict) -> str:
-    """SHA-256 of everything the trial produced but how long it took."""
+    """SHA-256 of everything the trial produced but how long it took: its compact JSON (NaN as
+    null) in the result's own key order, which the trial builds the same way every time — the
+    very text a worker writes once and the store keeps (``runs.worker.serialise_reply``)."""
     body = {k: v for k, v in result.items() if k not in NOT_DIGESTED}
-    text = json.dumps(canonical(body), sort_keys=True, separators=(",", ":"))
+    text = json.dumps(canonical(body), separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()
 
 

@@ -8,7 +8,7 @@ import threading
 
 from fri_app.common.errors import UserError
 from fri_app.service.runs.live import LiveChannel
-from fri_app.service.runs.worker import TrialFn, execute_trial, init_worker, warm_up
+from fri_app.service.runs.worker import RECORD_DT_S, TrialFn, execute_packed, init_worker, warm_up
 
 
 class ProcessExecutor:
@@ -41,10 +41,11 @@ class ProcessExecutor:
                                                     initializer=init_worker, initargs=(queue, os.getpid()))
             return self._pool
 
-    def submit(self, inputs: dict, trial_fn: TrialFn | None, live_tag: tuple[str, int] | None = None) -> cf.Future:
-        if self.live is None:
-            return self._get_pool().submit(execute_trial, inputs, trial_fn)
-        return self._get_pool().submit(execute_trial, inputs, trial_fn, live_tag)
+    def submit(self, inputs: dict, trial_fn: TrialFn | None, live_tag: tuple[str, int] | None = None,
+               record_dt_s: float = RECORD_DT_S) -> cf.Future:
+        """Run one trial in a worker: a future of its ``PackedTrial`` (or its error)."""
+        return self._get_pool().submit(execute_packed, inputs, trial_fn, live_tag if self.live else None,
+                                       record_dt_s)
 
     def reset(self) -> None:
         """After a worker died (BrokenProcessPool): start a fresh pool (and live queue)."""
@@ -106,10 +107,11 @@ class DaskExecutor:
         self.slots = int(slots or max(1, n_threads))
         self._running: set = set()  # the Dask futures in flight: kept alive until they are done
 
-    def submit(self, inputs: dict, trial_fn: TrialFn | None, live_tag: tuple[str, int] | None = None) -> cf.Future:
+    def submit(self, inputs: dict, trial_fn: TrialFn | None, live_tag: tuple[str, int] | None = None,
+               record_dt_s: float = RECORD_DT_S) -> cf.Future:
         """``live_tag`` is ignored: Dask workers do not stream (the live view replays finished trials)."""
         out: cf.Future = cf.Future()
-        fut = self.client.submit(execute_trial, inputs, trial_fn, pure=False)
+        fut = self.client.submit(execute_packed, inputs, trial_fn, None, record_dt_s, pure=False)
 
         def _done(f) -> None:
             self._running.discard(f)

@@ -53,7 +53,7 @@ def run_protocol(ref, out_dir, settings: Settings | None = None, seed: int | Non
     try:
         execute_run(store, run_id, executor, trial_fn,
                     on_trial=(lambda trial, result: bar.update(1)) if bar else None,
-                    trial_timeout_s=settings.trial_timeout_s)
+                    trial_timeout_s=settings.trial_timeout_s, record_dt_s=settings.record_dt_s)
     except KeyboardInterrupt:
         store.set_status(run_id, "interrupted", error="interrupted; run the same command to resume")
         raise

@@ -16,7 +16,7 @@ from fri_app.service.results import Results
 from fri_app.service.runs.batch import execute_run, finish_run
 from fri_app.service.runs.executors import ProcessExecutor, make_executor
 from fri_app.service.runs.live import LiveChannel, LiveState, live_frame
-from fri_app.service.runs.worker import TrialFn
+from fri_app.service.runs.worker import RECORD_DT_S, TrialFn
 from fri_app.service.store import Store, StoreFull
 
 log = logging.getLogger("fri.runs")
@@ -54,7 +54,7 @@ class RunService:
     def __init__(self, store: Store, results: Results, workers: int = 2, dask: str | None = None,
                  max_queue: int = 8, trial_fn: TrialFn | None = None, warm_workers: bool = False,
                  trial_timeout_s: float | None = None, executor=None,
-                 analysis_limit_bytes: int | None = None) -> None:
+                 analysis_limit_bytes: int | None = None, record_dt_s: float = RECORD_DT_S) -> None:
         self.store = store
         self.results = results
         self.warm_workers = warm_workers
@@ -63,6 +63,7 @@ class RunService:
         self.max_queue = max_queue
         self.trial_fn = trial_fn
         self.trial_timeout_s = trial_timeout_s
+        self.record_dt_s = record_dt_s
         self.analysis_limit_bytes = analysis_limit_bytes
         self._executor = executor
         self._queue: collections.deque[str] = collections.deque()
@@ -345,7 +346,8 @@ class RunService:
         try:
             status = execute_run(self.store, run_id, self._executor, self.trial_fn,
                                  should_stop=lambda: run_id in self._cancel or self._closing,
-                                 on_trial=state.trial_stored, trial_timeout_s=self.trial_timeout_s)
+                                 on_trial=state.trial_stored, trial_timeout_s=self.trial_timeout_s,
+                                 record_dt_s=self.record_dt_s)
         finally:
             state.end_all()
         if status == "cancelled":

@@ -8,16 +8,22 @@ reference (its module and name), so it must be defined at a module's top level.
 """
 from __future__ import annotations
 
+import hashlib
 import importlib
+import json
 import os
 import time
 import traceback
-from typing import Any, Callable
+import zlib
+from typing import Any, Callable, TypedDict
 
-from fri_app.service.runs.digest import canonical
+from fri_app.service.runs.digest import NOT_DIGESTED, canonical
 
 TrialFn = Callable[..., dict]
+# The default step of a trial's record (``Settings.record_dt_s``): the replay and the dashboard
+# show the record at this step. The closed-loop trial's own default (fri_app.brain.trial.run).
 RECORD_DT_S = 0.05
+PACK_LEVEL = 6  # zlib level of a stored result: ~4.5x smaller than its JSON; ~10 ms in the worker
 # Frames a second each worker sends of the trial it runs, at most. A trial runs ~13x faster than
 # real time: its reach and grasp take ~0.2-0.5 s of wall time, so the 3-D scene, which takes up to
 # 25 of them a second (api/scene_routes.LIVE_POSES_PER_S), needs them dense (a frame is a few
@@ -125,13 +131,94 @@ def trial_inputs(inputs: dict) -> Any:
 
 def execute_trial(inputs: dict, trial_fn: TrialFn | None = None, live_tag: tuple[str, int] | None = None,
                   record_dt_s: float = RECORD_DT_S) -> dict:
-    """Run one trial in this (worker) process. Returns ``{"ok": bool, "result"|"error": …}``.
+    """Run one trial in this process. Returns ``{"ok": bool, "result"|"error": …}``, the result
+    JSON-able (:func:`canonical`).
 
     A trial that raises fails alone; its error is kept with the trial. (An unstable simulation is
     already a failed *outcome* inside the trial runner and arrives here as an ordinary result.)
     With ``live_tag = (run_id, index)`` in a worker that has a live queue, the trial's samples
     are streamed while it runs (:class:`FrameSender`); the result is the same either way.
     """
+    reply = _run(inputs, trial_fn, live_tag, record_dt_s)
+    if reply["ok"]:
+        reply["result"] = canonical(reply["result"])
+    return reply
+
+
+class PackedTrial(TypedDict):
+    """A finished trial as a worker sends it to the parent (:func:`execute_packed`): its result
+    serialised once — the digest's canonical JSON, zlib-compressed, is what the store keeps — and
+    the little the parent needs without opening it."""
+
+    ok: bool
+    packed: bytes  # zlib(JSON of the whole result); Store.unpack gives the result back
+    digest: str  # the trial's digest (trial_digest of the result)
+    outcome: dict  # outcome_of(result): the store's per-trial summary
+    wall_time_s: float | None
+    replay: dict  # {"timeseries": {"t_s", "areas"}}: what a live view replays once it is stored
+    json_bytes: int  # the result's JSON before compression
+
+
+def execute_packed(inputs: dict, trial_fn: TrialFn | None = None, live_tag: tuple[str, int] | None = None,
+                   record_dt_s: float = RECORD_DT_S) -> dict:
+    """Run one trial in this (worker) process and serialise its result once, here: a
+    :class:`PackedTrial`, or ``{"ok": False, "error": …}`` (the trial raised, or its result breaks
+    the trial's contract). The parent stores the packed bytes as they come."""
+    reply = _run(inputs, trial_fn, live_tag, record_dt_s)
+    if not reply["ok"]:
+        return reply
+    try:
+        return serialise_reply(reply["result"])
+    except Exception as exc:  # noqa: BLE001 — one trial's failure must not end the run
+        return {"ok": False, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=8)}
+
+
+def serialise_reply(result: dict) -> dict:
+    """The result's JSON, written once: its digest hashes it (less the timings, as
+    :func:`trial_digest` does), the store keeps it compressed; the contract is checked first on
+    the JSON-able form the parent reads back."""
+    from fri_app.brain.contracts import ContractError, validate_trial_result
+
+    doc = jsonable_result(result)
+    try:
+        validate_trial_result(doc)
+    except ContractError as exc:
+        return {"ok": False, "error": str(exc)}
+    body = {k: v for k, v in doc.items() if k not in NOT_DIGESTED}
+    text = canonical_json(body)
+    digest = hashlib.sha256(text.encode()).hexdigest()
+    timings = {k: doc[k] for k in NOT_DIGESTED if k in doc}
+    if timings:  # the same object with the timings after the rest ({"a":1} + {"t":2} → {"a":1,"t":2})
+        text = text[:-1] + ("," if len(text) > 2 else "") + json.dumps(timings, separators=(",", ":"))[1:]
+    ts = doc.get("timeseries") or {}
+    return {"ok": True, "packed": zlib.compress(text.encode(), PACK_LEVEL), "digest": digest,
+            "outcome": outcome_of(doc), "wall_time_s": doc.get("wall_time_s"),
+            "replay": {"timeseries": {"t_s": ts.get("t_s") or [], "areas": ts.get("areas") or {}}},
+            "json_bytes": len(text)}
+
+
+# The result's recorded series: the recorder gives them as lists of Python floats already (and a
+# missing value as None), so they need no copying into JSON-able form; the rest is small.
+RECORDED = ("timeseries", "trajectory")
+
+
+def jsonable_result(result: dict) -> dict:
+    """:func:`canonical` of a trial result, but for its recorded series, taken as they are (a NaN
+    among them is caught when the JSON is written: :func:`canonical_json`)."""
+    return {str(k): (v if k in RECORDED else canonical(v)) for k, v in result.items()}
+
+
+def canonical_json(obj: Any) -> str:
+    """The compact JSON of ``canonical(obj)`` (NaN as null), without copying what is JSON-able
+    already: only a value JSON cannot write (NaN, a numpy value) sends the whole through
+    :func:`canonical` first."""
+    try:
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False)
+    except (TypeError, ValueError):
+        return json.dumps(canonical(obj), separators=(",", ":"), allow_nan=False)
+
+
+def _run(inputs: dict, trial_fn: TrialFn | None, live_tag: tuple[str, int] | None, record_dt_s: float) -> dict:
     try:
         fn = trial_fn or closed_loop_trial()
         args = trial_inputs(inputs)
@@ -141,7 +228,7 @@ def execute_trial(inputs: dict, trial_fn: TrialFn | None = None, live_tag: tuple
             result = fn(args, record_dt_s=record_dt_s, frame_sink=sink)
         else:
             result = fn(args, record_dt_s=record_dt_s)
-        return {"ok": True, "result": canonical(result)}
+        return {"ok": True, "result": result}
     except Exception as exc:  # noqa: BLE001 — one trial's failure must not end the run
         return {"ok": False, "error": f"{type(exc).__name__}: {exc}",
                 "traceback": traceback.format_exc(limit=8)}
