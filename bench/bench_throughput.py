@@ -102,8 +102,12 @@ def _stage_clock() -> StageClock:
     clock.wrap(recorder.Recorder, "refill", "recording")
     clock.wrap(run_mod, "build_result", "recording")  # the record's series as the result holds them
     clock.wrap(result_mod, "build_result", "recording")
-    clock.wrap(worker_mod, "serialise_reply", "serialising")  # check, JSON once, digest, zlib
-    clock.wrap(worker_mod, "execute_packed", "brain and the rest")
+    if hasattr(worker_mod, "serialise_reply"):
+        clock.wrap(worker_mod, "serialise_reply", "serialising")  # check, JSON once, digest, zlib
+        clock.wrap(worker_mod, "execute_packed", "brain and the rest")
+    else:  # a tree from before the packed reply (to compare): its worker canonicalised the result
+        clock.wrap(worker_mod, "canonical", "serialising")
+        clock.wrap(worker_mod, "execute_trial", "brain and the rest")
     return clock
 
 
@@ -114,15 +118,16 @@ def bench_stages(n: int, record_dt_s: float | None) -> dict:
 
     kwargs = {} if record_dt_s is None else {"record_dt_s": record_dt_s}
     trials = protocol_mod.expand(protocol_mod.load(PROTOCOL), trials_per_condition=max(1, (n + 1) // 2))[:n]
+    run_one = getattr(worker, "execute_packed", None) or worker.execute_trial  # as the pool's worker runs it
     worker.warm_up()
-    worker.execute_packed(trials[0]["inputs"], **kwargs)  # the first trial builds caches
+    run_one(trials[0]["inputs"], **kwargs)  # the first trial builds caches
     clock = _stage_clock()
     walls, cpus, stages, sizes = [], [], [], []
     try:
         for t in trials:
             clock.take()
             c0, w0 = time.process_time(), time.perf_counter()
-            reply = worker.execute_packed(t["inputs"], **kwargs)
+            reply = run_one(t["inputs"], **kwargs)
             walls.append(time.perf_counter() - w0)
             cpus.append(time.process_time() - c0)
             stages.append(clock.take())
@@ -133,12 +138,13 @@ def bench_stages(n: int, record_dt_s: float | None) -> dict:
     plain = []
     for t in trials:
         w0 = time.perf_counter()
-        worker.execute_packed(t["inputs"], **kwargs)
+        run_one(t["inputs"], **kwargs)
         plain.append(time.perf_counter() - w0)
     names = sorted({k for s in stages for k in s})
     per_stage = {k: statistics.median(s.get(k, 0.0) for s in stages) for k in names}
     warm = statistics.median(plain)
     return {"trials": n, "warm_trial_s": round(warm, 3), "warm_trial_s_timed": round(statistics.median(walls), 3),
+            "cpu_trial_s": round(statistics.median(cpus), 3),
             "cpu_per_wall": round(statistics.median(c / w for c, w in zip(cpus, walls)), 2),
             "stages_s": {k: round(v, 4) for k, v in per_stage.items()},
             "floor_s": round(per_stage.get("physics (mj_step)", 0) + per_stage.get("rendering", 0), 3),
@@ -173,7 +179,8 @@ def bench_pool(workers: int, tpc: int, record_dt_s: float | None) -> dict:
     extra = {} if record_dt_s is None else {"record_dt_s": record_dt_s}
     execute_run(store, warm_ids, executor, **extra)
     stored_s = [0.0]
-    put = store.put_packed_trial
+    put_name = "put_packed_trial" if hasattr(store, "put_packed_trial") else "put_trial"
+    put = getattr(store, put_name)
 
     def timed_put(*a, **k):  # the writer thread's commits (one transaction a trial)
         t = time.perf_counter()
@@ -182,20 +189,22 @@ def bench_pool(workers: int, tpc: int, record_dt_s: float | None) -> dict:
         finally:
             stored_s[0] += time.perf_counter() - t
 
-    store.put_packed_trial = timed_put
+    setattr(store, put_name, timed_put)
     r0 = resource.getrusage(resource.RUSAGE_SELF)
     t0 = time.perf_counter()
     execute_run(store, run_id, executor, **extra)
     wall = time.perf_counter() - t0
     r1 = resource.getrusage(resource.RUSAGE_SELF)
-    store.put_packed_trial = put
+    setattr(store, put_name, put)
     executor.shutdown()
     rows = store.trial_rows(run_id)
+    cpus = [t["result"]["cpu_time_s"] for t in store.trial_results(run_id) if t["result"]]
     sizes = store._db().execute("SELECT length(result) FROM trials WHERE run_id=?", (run_id,)).fetchall()  # noqa: SLF001
     parent_cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     return {"workers": workers, "trials_per_condition": tpc, "trials": n, "wall_s": round(wall, 2),
             "trials_per_s": round(n / wall, 3),
             "worker_trial_wall_s_median": round(statistics.median(r["wall_time_s"] for r in rows), 3),
+            "worker_trial_cpu_s_median": round(statistics.median(cpus), 3),
             "parent_cpu_s_per_trial": round(parent_cpu / n, 4),
             "store_s_per_trial": round(stored_s[0] / n, 4),
             "stored_bytes_per_trial": int(statistics.median(s[0] for s in sizes)),
@@ -273,8 +282,9 @@ def main() -> int:
     st = bench_stages(args.stage_trials, args.record_dt_s)
     out["stages"] = st
     warm = st["warm_trial_s"]
-    print(f"warm trial (in-process, as a worker runs it): {warm:.3f} s median of {st['trials']}; "
-          f"CPU/wall {st['cpu_per_wall']}; reply {st['reply_bytes']} B   [{st['load']}]", flush=True)
+    print(f"warm trial (in-process, as a worker runs it): {warm:.3f} s median of {st['trials']} "
+          f"(CPU {st['cpu_trial_s']} s); CPU/wall {st['cpu_per_wall']}; reply {st['reply_bytes']} B"
+          f"   [{st['load']}]", flush=True)
     timed = st["warm_trial_s_timed"]
     for k, v in sorted(st["stages_s"].items(), key=lambda kv: -kv[1]):
         print(f"  {k:24s} {v:7.3f} s  {100 * v / timed:5.1f} %", flush=True)
@@ -286,7 +296,8 @@ def main() -> int:
         p["ratio"] = round(p["trials_per_s"] / (w / warm), 3)
         out["pool"].append(p)
         print(f"pool {w} worker(s), {p['trials']} trials: {p['wall_s']} s, {p['trials_per_s']} trial/s, "
-              f"ratio to {w}/warm = {p['ratio']}; worker trial {p['worker_trial_wall_s_median']} s; "
+              f"ratio to {w}/warm = {p['ratio']}; worker trial {p['worker_trial_wall_s_median']} s "
+              f"(CPU {p['worker_trial_cpu_s_median']} s); "
               f"parent CPU {p['parent_cpu_s_per_trial']} s/trial (storing {p['store_s_per_trial']} s); "
               f"stored {p['stored_bytes_per_trial']} B/trial"
               f"   [{p['load']}]", flush=True)
