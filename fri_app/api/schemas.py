@@ -449,6 +449,24 @@ class ClusterRow(Open):
     area: Optional[str] = Field(None, description="the modelled area there, if any")
 
 
+class InteractionReply(BaseModel):
+    a: str
+    b: str
+    contrast: str
+    interaction: str = Field(description="what is tested: (contrast)[A] - (contrast)[B]")
+    paired: bool
+    test: str
+    dof: float = Field(description="n - 1 (paired) or the median Welch-Satterthwaite dof")
+    n_subjects: list[int]
+    thresholds: dict
+    rule: str = Field(description="the FDR rule in words, e.g. FDR q < 0.05 → |t(7)| > 5.1")
+    source: Literal["FDR rule", "threshold"]
+    threshold: Optional[float] = Field(None, description="the |t| the clusters are at (None: none passes the rule)")
+    clusters: list[ClusterRow]
+    n_clusters: int
+    peak_abs_t: float
+
+
 class MapInfo(BaseModel):
     map: str
     kind: str

@@ -226,12 +226,29 @@ def keep(store: Store, run_id: str, res, decoded: LRU) -> Analysis:
     analyses of a 6-condition protocol would otherwise hold ~700 MB of volumes."""
     for name, img in res.maps.items():
         store.put_artifact(run_id, f"map:{name}", "application/gzip", nifti_bytes(img))
+    for expr, img in res.subject_effect_images().items():  # what a comparison of runs tests
+        store.put_artifact(run_id, f"effects:{expr}", "application/gzip", nifti_bytes(img))
     return Analysis(frame_times_s=floats(res.frame_times_s), bold={k: floats(v) for k, v in res.bold.items()},
                     events=res.events.to_dict(orient="records"), area_stats=res.area_stats or {},
                     clusters=res.clusters or {}, trial_onsets_s=floats(res.trial_onsets_s),
                     maps=StoredMaps(store, run_id, sorted(res.maps), decoded),
                     scans=dataclasses.replace(res, maps={}), thresholds=res.thresholds or {},
                     settings=res.settings or {})
+
+
+def subject_effects(store: Store, run_id: str, contrast: str):
+    """The run's subjects' first-level effects of ``contrast`` (``effects:<contrast>``, a 4-D
+    image on the coarse grid); NotFound when the run has none (one subject, or not analysed)."""
+    art = store.get_artifact(run_id, f"effects:{contrast}")
+    if art is None:
+        run = store.get_run(run_id)
+        contrasts = run["protocol"].get("contrasts") or []
+        if contrast not in contrasts:
+            raise NotFound(f"run {run_id} has no contrast {contrast!r}; its contrasts: "
+                           f"{', '.join(contrasts) or 'none'}")
+        raise NotFound(f"run {run_id} keeps no subject effects of {contrast!r} (status "
+                       f"{run['status']}; a run of one subject, or not analysed yet)")
+    return decode_nifti(art[1])
 
 
 def stored_analysis(store: Store, run_id: str) -> dict:

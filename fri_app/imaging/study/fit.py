@@ -283,7 +283,13 @@ def simulate_and_fit(run: Run, contrasts, design: dict | None = None, seed: int 
         thresholds=g.thresholds, unplaced_areas=sim.unplaced, settings=settings_of(sim, snr, seed),
         _grid=sim.grid, _mask=sim.mask, _Y=fits.first_scans, coarse_maps=g.coarse_maps,
         trial_onsets_s=list(run.trial_onsets_s),
-        subject_effects=subject_area_effects(fits, contrasts, sim.placed))
+        subject_effects=subject_area_effects(fits, contrasts, sim.placed),
+        subject_effect_maps=subject_voxel_effects(fits, contrasts) if d["subjects"] > 1 else {})
+
+
+def subject_voxel_effects(fits: Fits, contrasts) -> dict[str, np.ndarray]:
+    """contrast -> each subject's first-level effect per voxel (subjects x voxels, float32)."""
+    return {expr: np.asarray(fits.effects[expr]["voxel"], dtype=np.float32) for expr in contrasts}
 
 
 def subject_area_effects(fits: Fits, contrasts, placed) -> dict[str, dict[str, list[float]]]:

@@ -210,4 +210,5 @@ def analyse_subjects(trials, design: dict | None, contrasts: list[str], seed: in
                   "subjects_averaged_in_bold": fits.n_averaged},
         _grid=first.sim.grid, _mask=first.sim.mask, _Y=fits.first_scans,
         coarse_maps=g.coarse_maps, trial_onsets_s=onsets, subject_effects=effects,
-        subjects=[sr.subject for sr in runs])
+        subjects=[sr.subject for sr in runs],
+        subject_effect_maps=fit.subject_voxel_effects(fits, contrasts) if len(runs) > 1 else {})

@@ -32,10 +32,28 @@ class StudyResult:
     # contrast -> area -> each subject's effect (% signal change) in the area's average signal
     subject_effects: dict[str, dict[str, list[float]]] = field(default_factory=dict)
     subjects: list = field(default_factory=list)  # the virtual subjects (ImagingSubject), if any
+    # contrast -> each subject's first-level effect at every voxel of ``_mask`` (subjects x voxels,
+    # % signal change, float32): what a second level across studies is made from
+    subject_effect_maps: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
 
     def bold_at(self, t_s: float):
         """The simulated scan nearest ``t_s`` as % change from each voxel's mean (coarse grid)."""
         return scan_image(self._Y, self._grid, self._mask, self.frame_times_s, t_s)
+
+    def subject_effect_images(self) -> dict:
+        """contrast -> a 4-D image on the coarse grid, one volume per subject (its first-level
+        effect, % signal change; NaN outside the analysed voxels): what
+        :mod:`~fri_app.imaging.study.interaction` compares two studies with."""
+        import nibabel as nib
+
+        out = {}
+        for expr, eff in self.subject_effect_maps.items():
+            vol = np.full((*self._grid.shape, eff.shape[0]), np.nan, dtype=np.float32)
+            vol[self._mask] = eff.T
+            img = nib.Nifti1Image(vol, self._grid.affine)
+            img.header.set_xyzt_units("mm")
+            out[expr] = img
+        return out
 
     def summary(self) -> dict:
         """JSON-able: events, thresholds, clusters, area statistics, settings (and, for virtual
