@@ -578,6 +578,7 @@ class SceneInfo(BaseModel):
     frames: int
     source: SceneSource
     poses_sent: int = Field(0, description="pose updates sent to the viser clients since the server started")
+    view: Optional[dict] = Field(None, description="the view the buttons set last: workspace, side or eye")
     camera: Optional[dict[str, list[float]]] = Field(
         None, description="the view a browser opens on: position and look_at (world, metres)")
 
@@ -587,6 +588,20 @@ class SceneShow(BaseModel):
     run: str = Field(..., pattern=RUN_ID_PATTERN, description="run id")
     trial: int = Field(..., ge=0, le=100000, description="trial index in the run")
     t_s: float = Field(0.0, ge=-1e6, le=1e6, description="simulated time in the trial (s)")
+
+
+class SceneViewRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"view": "eye"}]})
+    view: Literal["workspace", "side", "eye"] = Field(
+        description="workspace: hand and object framed (drag to orbit); side: level, from the robot's "
+                    "left; eye: from the left eye camera, at its field of view")
+
+
+class SceneView(BaseModel):
+    kind: Literal["workspace", "side", "eye"]
+    position: list[float] = Field(description="the camera's position, world metres")
+    look_at: list[float]
+    fov_rad: float = Field(description="the vertical field of view")
 
 
 class SceneSeek(BaseModel):

@@ -42,6 +42,10 @@ WORKSPACE_GEOM_MAX_M = 0.3       # larger geoms (table, floor) do not set the in
 WORKSPACE_VIEW_DIR = np.array([0.55, -0.7, 0.45]) / np.linalg.norm([0.55, -0.7, 0.45])
 WORKSPACE_VIEW_DISTANCE_M = 0.6
 WORKSPACE_ABOVE_OBJECT_M = 0.1
+VIEWS = ("workspace", "side", "eye")
+EYE_CAMERA = "cam_left"          # the eye whose image the trial's vision reads first
+SIDE_VIEW_DISTANCE_M = 0.8
+VIEWER_FOV_RAD = float(np.deg2rad(75.0))  # viser's own default field of view
 SOFTWARE_NOTICE_ID = "webgl-software-rendering"  # viser client's own id for its notification
 
 
@@ -160,6 +164,7 @@ class SceneMirror:
         self.live_frames = 0
         self.poses_sent = 0  # pose updates sent to the viser clients since start (benchmarks read it)
         self.camera: dict | None = None  # the initial view: {"position", "look_at"} (world, metres)
+        self.view: dict = {"kind": "workspace"}  # the view the buttons set last (``set_view``)
 
     @property
     def cameras(self) -> list[dict]:
@@ -314,11 +319,49 @@ class SceneMirror:
         else:
             return
         self.camera = {"position": [float(v) for v in eye], "look_at": [float(v) for v in centre]}
+        self.view = {"kind": "workspace"}
         self._server.initial_camera.look_at = tuple(centre)
         self._server.initial_camera.position = tuple(eye)
         for client in self._server.get_clients().values():  # browsers already watching
             client.camera.look_at = tuple(centre)
             client.camera.position = tuple(eye)
+
+    def set_view(self, kind: str) -> dict:
+        """Point every browser's camera (and the initial one): ``workspace`` — the framed view of
+        hand and object, which the mouse then orbits; ``side`` — level with the workspace, from the
+        robot's left; ``eye`` — from the left eye camera where it is now, along its axis, at its
+        field of view (what the trial's left image shows). Returns the camera set."""
+        if kind not in VIEWS:
+            raise UserError(f"view {kind!r} is not one of {', '.join(VIEWS)}")
+        if self.camera is None:
+            raise UserError("the scene has no model yet: show a trial first")
+        centre = np.asarray(self.camera["look_at"], float)
+        fov = VIEWER_FOV_RAD
+        if kind == "workspace":
+            eye = np.asarray(self.camera["position"], float)
+        elif kind == "side":
+            eye = centre + SIDE_VIEW_DISTANCE_M * np.array([0.0, 1.0, 0.0])
+        else:
+            cams = [c for c in self._cameras if c["name"] == EYE_CAMERA] or self._cameras
+            if not cams:
+                raise UserError("the model has no eye camera")
+            handle = cams[0]["handle"]
+            eye = np.asarray(handle.position, float)
+            # the frustum's +z (OpenCV convention) is where the camera looks
+            centre = eye + _quat_rotate(np.asarray(handle.wxyz, float), np.array([0.0, 0.0, 1.0]))
+            fov = float(handle.fov)
+        with self._lock:
+            for client in self._server.get_clients().values():
+                client.camera.fov = fov
+                client.camera.up_direction = (0.0, 0.0, 1.0)
+                client.camera.position = tuple(eye)
+                client.camera.look_at = tuple(centre)
+            self._server.initial_camera.fov = fov
+            self._server.initial_camera.position = tuple(eye)
+            self._server.initial_camera.look_at = tuple(centre)
+            self.view = {"kind": kind, "position": [float(v) for v in eye],
+                         "look_at": [float(v) for v in centre], "fov_rad": fov}
+        return dict(self.view)
 
     # ----------------------------------------------------------------- poses
     def set_poses(self, poses: dict[str, "np.ndarray | list[float]"]) -> int:
@@ -459,6 +502,7 @@ class SceneMirror:
             "model": self.key,
             "geoms": len(self.geoms),
             "camera": self.camera,
+            "view": self.view,
             "cameras": [c["name"] for c in self._cameras],
             "t_s": self.t_s,
             "duration_s": float(self.t_s or 0.0) if running else self.duration_s,

@@ -87,6 +87,12 @@ class SceneState:
         mirror = self.get_mirror()
         return {**mirror.status(), "host": mirror.host}
 
+    def set_view(self, kind: str) -> dict:
+        """Point the browsers' cameras: the framed workspace, a side view or the left eye's
+        (:meth:`SceneMirror.set_view`)."""
+        with self.lock:
+            return self.get_mirror().set_view(kind)
+
     # ---- showing a trial
     def show(self, run_id: str, index: int, t_s: float) -> dict:
         """Pose the scene as in trial ``index`` at ``t_s``: a stored trial's recording, or a

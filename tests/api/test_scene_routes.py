@@ -220,3 +220,26 @@ def test_a_trial_record_is_the_stored_trial_read_once(client):
     assert records.get(client.run_id, 0) is record  # kept
     with pytest.raises(NotFound, match="no finished trial 1"):
         records.get(client.run_id, 1)
+
+
+def test_the_view_buttons_point_the_camera_at_the_workspace_the_side_and_through_the_left_eye(client):
+    client.post("/api/scene/show", json={"run": client.run_id, "trial": 0, "t_s": 0.0})
+    scene = client.app_.state.scene
+    mirror = scene.mirror
+    ws = client.post("/api/scene/view", json={"view": "workspace"}).json()
+    assert ws["kind"] == "workspace" and ws["position"] == pytest.approx(mirror.camera["position"])
+    side = client.post("/api/scene/view", json={"view": "side"}).json()
+    assert side["look_at"] == pytest.approx(ws["look_at"])
+    assert np.subtract(side["position"], side["look_at"]) == pytest.approx([0.0, 0.8, 0.0])
+    # pose the mirror from a real MjData: the left eye's frustum is then where MuJoCo's camera is
+    model = scene.model_for(OBJECT)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    mirror.update_from_data(model, data)
+    eye = client.post("/api/scene/view", json={"view": "eye"}).json()
+    c = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "cam_left")
+    assert eye["position"] == pytest.approx(data.cam_xpos[c], abs=1e-6)
+    forward = np.subtract(eye["look_at"], eye["position"])
+    assert forward == pytest.approx(-data.cam_xmat[c].reshape(3, 3)[:, 2], abs=1e-6)  # MuJoCo looks along -z
+    assert eye["fov_rad"] == pytest.approx(np.deg2rad(model.cam_fovy[c]))
+    assert client.post("/api/scene/view", json={"view": "top"}).status_code == 422

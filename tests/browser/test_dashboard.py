@@ -215,6 +215,20 @@ def test_run_the_quick_protocol_and_replay_it(server, browser, tmp_path):
     frame.locator(".mantine-Notification-closeButton").first.wait_for(state="hidden", timeout=15_000)
     if page.evaluate("document.querySelector('#scene-frame').dataset.renderer") == "software":
         assert "software rendering" in page.inner_text("#scene-status")
+    # The camera buttons: the left eye's view and the side view are other pictures of the scene,
+    # and the framed view comes back.
+    page.wait_for_timeout(1500)
+    framed = page.locator(".scene-wrap").screenshot()
+    pictures = {}
+    for kind, label in (("eye", "Left eye"), ("side", "Side"), ("workspace", "Orbit (framed)")):
+        page.get_by_role("button", name=label).click()
+        page.wait_for_function(f"document.querySelector('[data-view={kind}]').getAttribute('aria-pressed') === 'true'")
+        assert httpx.get(f"{server}/api/scene", timeout=10).json()["view"]["kind"] == kind
+        page.wait_for_timeout(1500)  # let viser draw from there
+        pictures[kind] = page.locator(".scene-wrap").screenshot()
+        if kind == "eye":
+            page.screenshot(path=str(ARTIFACTS / "dashboard-robot-eye.png"))
+    assert pictures["eye"] != framed and pictures["side"] != framed and pictures["eye"] != pictures["side"]
 
     # One scrubber drives the brain and the robot: the trial's activation at two times.
     page.select_option("#map-select", "trial")
@@ -496,10 +510,14 @@ def test_small_traps(server, browser):
     dark.close()
 
 
-def _finished_run(server: str, lesion: str | None) -> str:
+def _finished_run(server: str, lesion: str | None, subjects: int | None = None) -> str:
     proto = httpx.get(f"{server}/api/protocols/quick", timeout=10).json()
     for cond in proto["conditions"]:
         cond["lesion"] = lesion
+    if subjects:
+        proto["subjects"] = subjects
+        for key in ("hemodynamics", "noise"):  # the defaults of a study of virtual subjects
+            proto["design"].pop(key, None)
     run_id = httpx.post(f"{server}/api/runs", json={"protocol": proto}, timeout=10).json()["id"]
     t0 = time.time()
     while time.time() - t0 < RUN_TIMEOUT_MS / 1000:
@@ -551,5 +569,48 @@ def test_compare_an_intact_and_a_lesioned_run(server, browser):
     if NAMED_RUNS:
         assert page.inner_text("#compare-cap-b").startswith("B: AIP out · quick · lesion tms-aip")
     page.screenshot(path=str(ARTIFACTS / "dashboard-compare.png"), full_page=True)
+    assert console.errors == []
+    page.close()
+
+
+def test_compare_tests_the_interaction_of_two_runs_of_virtual_subjects(server, browser):
+    """Three virtual subjects intact and the same three with AIP out (tms-aip): the page tests
+    (precision - power)_intact - (precision - power)_lesioned as a paired t and shows the server's
+    t map, its rule and its clusters."""
+    intact, lesioned = _finished_run(server, None, subjects=3), _finished_run(server, "tms-aip", subjects=3)
+    page = browser.new_page()
+    console = Console(page)
+    page.goto(server + "/")
+    page.wait_for_function("document.querySelector('#protocol-errors').textContent.startsWith('valid')")
+    page.click("[data-tab=compare]")
+    page.wait_for_function(f"[...document.querySelector('#compare-a').options].some((o) => o.value === '{lesioned}')")
+    page.select_option("#compare-a", intact)
+    page.wait_for_function("document.querySelector('#interaction-contrast').options.length > 0 && "
+                           "!document.querySelector('#interaction-go').disabled")
+    page.select_option("#compare-b", lesioned)
+    contrast = page.evaluate("document.querySelector('#interaction-contrast').value")
+    page.fill("#interaction-threshold", "2")
+    page.click("#interaction-go")
+    page.wait_for_function("(document.querySelector('#interaction-img').src || '').startsWith('blob:')", timeout=60_000)
+    caption = page.inner_text("#interaction-caption")
+    assert "paired t" in caption and "3 and 3 subjects" in caption and "|t(2)| > 2" in caption, caption
+    want = httpx.get(f"{server}/api/compare/interaction", params={"a": intact, "b": lesioned, "contrast": contrast,
+                                                                  "threshold": 2}, timeout=60).json()
+    rows = page.evaluate("""() => [...document.querySelectorAll('#interaction-table tbody tr')]
+        .map((tr) => [...tr.cells].map((c) => c.textContent))""")
+    if want["clusters"]:
+        assert [r[1] for r in rows] == [c["area"] or "—" for c in want["clusters"]]
+    else:
+        assert rows == [["no cluster at this threshold"]]
+    png = httpx.get(f"{server}/api/compare/interaction.png", params={"a": intact, "b": lesioned, "contrast": contrast,
+                                                                     "threshold": 2, "view": "ortho"}, timeout=60)
+    import hashlib
+
+    assert shown_blob_digest(page, "#interaction-img") == hashlib.sha256(png.content).hexdigest()
+    # a run of one robot cannot be tested: the button says why
+    if INTACT_RUNS:
+        page.select_option("#compare-a", INTACT_RUNS[0])
+        page.wait_for_function("document.querySelector('#interaction-go').disabled")
+    page.screenshot(path=str(ARTIFACTS / "dashboard-interaction.png"), full_page=True)
     assert console.errors == []
     page.close()

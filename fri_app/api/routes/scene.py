@@ -1,12 +1,13 @@
 """The 3-D robot scene (viser, its own port): ``GET /api/scene`` says where it is and what it
 shows (started on first use), ``POST /api/scene/show`` poses it as in a trial at a time,
-``POST /api/scene/seek`` moves the shown trial to another time."""
+``POST /api/scene/seek`` moves the shown trial to another time, ``POST /api/scene/view`` points
+the browsers' cameras (framed workspace, side, the left eye)."""
 from __future__ import annotations
 
 from fastapi import APIRouter
 
 from fri_app.api.deps import SceneDep
-from fri_app.api.schemas import SceneFrame, SceneInfo, SceneSeek, SceneShow
+from fri_app.api.schemas import SceneFrame, SceneInfo, SceneSeek, SceneShow, SceneView, SceneViewRequest
 
 router = APIRouter(prefix="/api/scene", tags=["scene"])
 
@@ -28,3 +29,10 @@ def scene_show(req: SceneShow, scene: SceneDep) -> dict:
 def scene_seek(req: SceneSeek, scene: SceneDep) -> dict:
     """Move the trial shown to another time."""
     return scene.seek(req.t_s)
+
+
+@router.post("/view", response_model=SceneView)
+def scene_view(req: SceneViewRequest, scene: SceneDep) -> dict:
+    """Point every browser's camera at the workspace (framed; drag to orbit), from the side, or
+    from the robot's left eye (its position, axis and field of view)."""
+    return scene.set_view(req.view)

@@ -2,13 +2,15 @@
 // results and downloads. Plain ES modules, no build step.
 // Why one file of ~760 lines: it is the page's only controller — the state every panel reads and
 // the handlers that change it — so that a change of run, trial or time reaches every view from one
-// place; each view's drawing lives in its own module (mri, plots, scene, editor, live, painter).
+// place; each view's drawing lives in its own module (mri, plots, scene, editor, live, painter,
+// interaction).
 import { get, post, query, imageURL, ApiError } from "./api.js";
 import { Editor } from "./editor.js";
 import { MriPanel } from "./mri.js";
 import { Plots } from "./plots.js";
 import { Scene } from "./scene.js";
 import { LiveStream } from "./live.js";
+import { Interaction } from "./interaction.js";
 
 const $ = (id) => document.getElementById(id);
 
@@ -35,7 +37,7 @@ const mri = new MriPanel({
 });
 const plots = new Plots({ container: $("plot"), kind: $("kind-select"), areas: $("area-select") });
 const scene = new Scene({ frame: $("scene-frame"), status: $("scene-status"), trialSelect: $("trial-select"),
-  caption: $("scene-caption") });
+  caption: $("scene-caption"), views: [...document.querySelectorAll(".scene-view")] });
 
 // ---------------------------------------------------------------- start-up
 async function init() {
@@ -668,6 +670,11 @@ function fmt(v) {
 }
 
 // ---------------------------------------------------------------- compare
+const interaction = new Interaction({
+  runA: $("compare-a"), runB: $("compare-b"), contrast: $("interaction-contrast"),
+  pairing: $("interaction-pairing"), threshold: $("interaction-threshold"), go: $("interaction-go"),
+  img: $("interaction-img"), caption: $("interaction-caption"), table: $("interaction-table"),
+});
 const compare = {
   runs: [],
   setRuns(runs) {
@@ -695,6 +702,7 @@ const compare = {
     if (usable.includes(keep)) sel.value = keep;
     sel.onchange = () => this.fitThreshold();
     this.fitThreshold();
+    interaction.prepare(run);
   },
   // A threshold that fits the map: |t| or |z| ≥ 3.1 on a statistic, 0.1 on activation levels.
   fitThreshold() {

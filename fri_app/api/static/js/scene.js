@@ -21,7 +21,7 @@ export function softwareWebGL() {
 }
 
 export class Scene {
-  constructor({ frame, status, trialSelect, caption }) {
+  constructor({ frame, status, trialSelect, caption, views = [] }) {
     this.frame = frame;
     this.status = status;
     this.trialSelect = trialSelect;
@@ -38,6 +38,18 @@ export class Scene {
     this.onTrialChanged = null;
     this.onDurationChanged = null;  // the shown trial's length changed (a running one growing)
     trialSelect.addEventListener("change", () => this.seek(Number(trialSelect.value), 0));
+    this.views = views;
+    for (const button of views) button.addEventListener("click", () => this.setView(button.dataset.view));
+  }
+
+  // Point the browsers' cameras (POST /api/scene/view): framed workspace, side, or the left eye.
+  async setView(kind) {
+    try {
+      this.view = await post("/api/scene/view", { view: kind });
+      for (const b of this.views) b.setAttribute("aria-pressed", String(b.dataset.view === kind));
+    } catch (err) {
+      this.status.textContent = err.message;
+    }
   }
 
   async connect() {
