@@ -109,9 +109,13 @@ class Circuit:
         connectome: Connectome,
         lesion: Lesion | None = None,
         rng: np.random.Generator | None = None,
+        input_gains: Mapping[str, float] | None = None,
     ) -> None:
         self.connectome = connectome
         self.lesion = lesion
+        # a virtual subject's synaptic gain of each module's population: every projection into the
+        # module weighs this much more (or less) in that subject (absent: 1)
+        self.input_gains = {str(k): float(v) for k, v in (input_gains or {}).items()}
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.outputs: dict[str, dict[str, Any]] = {}
         self.rates: dict[str, float] = {}
@@ -186,14 +190,15 @@ class Circuit:
 
     def synaptic(self, target: str, hemisphere: str, t_s: float = 0.0, detail: bool = True) -> Synaptic:
         """The synaptic input to one population now: Σ weight · source rate along each present,
-        firing projection, excitatory and inhibitory apart, times the hemisphere's gain (with
+        firing projection, excitatory and inhibitory apart, times the hemisphere's gain and the
+        subject's input gain of the module (with
         ``detail``, each source's share and the inhibitors too: what a recruitment reports)."""
         syn = Synaptic()
         spec = self.connectome.modules.get(target)
         if spec is None or not self.present(target, t_s):
             return syn
         lesioned = self.lesion_active(t_s)
-        gain = spec.gain(hemisphere)
+        gain = spec.gain(hemisphere) * self.input_gains.get(target, 1.0)
         for p in self._incoming[target]:
             if not self._present(p.source, target, lesioned) or not self.transmits(p):
                 continue

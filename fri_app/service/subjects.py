@@ -15,7 +15,13 @@ Senses (``SenseModel``; each a log-normal across subjects, drawn once per subjec
   0.5 — **assumption**: human joint position sense is measured as reproduction errors of a few
   degrees that include memory and motor error, and vergence makes distance very sensitive to the
   eyes' sensed angle (1 degree of pan error moves a 600 mm estimate by ~100 mm), so the mean is
-  kept well under those errors.
+  kept well under those errors;
+- ``input_gains``: each module's synaptic gain — every projection into the module's population
+  weighs this factor more or less in that subject (``fri_app.brain.circuit.Circuit``), which
+  changes both its synaptic signal and whether it is recruited; log-normal, mean 1, CV 0.15, one
+  per module that receives projections in the default connectome — **assumption** (people differ
+  in how strongly areas drive each other, but no measurement of that spread in these pathways is
+  cited here; participants.tsv lists each subject's gains as ``<module>_input_gain``).
 """
 from __future__ import annotations
 
@@ -35,6 +41,7 @@ class SenseModel:
     pixel_noise_cv: float = 0.5
     proprio_noise_mean_deg: float = 0.2  # assumption
     proprio_noise_cv: float = 0.5
+    input_gain_cv: float = 0.15  # assumption
 
 
 def _lognormal(rng: np.random.Generator, mean: float, cv: float) -> float:
@@ -42,13 +49,31 @@ def _lognormal(rng: np.random.Generator, mean: float, cv: float) -> float:
     return float(mean * np.exp(sigma * rng.standard_normal() - 0.5 * sigma * sigma))
 
 
-def senses(seed: int, index: int, model: SenseModel = SenseModel()) -> dict[str, float]:
-    """Subject ``index``'s senses: ``{"pixel_noise_sd", "proprio_noise_deg"}`` (rounded to what
-    the trial inputs and participants.tsv show)."""
+def gained_modules() -> list[str]:
+    """The modules a subject has an input gain for: those the default connectome projects into."""
+    from fri_app.brain.connectome import load_connectome
+
+    return sorted({p.target for p in load_connectome("default").projections})
+
+
+def senses(seed: int, index: int, model: SenseModel = SenseModel()) -> dict:
+    """Subject ``index``'s brain-side parameters: ``{"pixel_noise_sd", "proprio_noise_deg",
+    "input_gains": {module: factor}}`` (rounded to what the trial inputs and participants.tsv show)."""
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), SENSES_STREAM, int(index)]))
     pixel = _lognormal(rng, model.pixel_noise_mean, model.pixel_noise_cv)
     proprio = _lognormal(rng, model.proprio_noise_mean_deg, model.proprio_noise_cv)
-    return {"pixel_noise_sd": round(min(pixel, 64.0), 4), "proprio_noise_deg": round(min(proprio, 10.0), 4)}
+    gains = {m: round(float(np.clip(_lognormal(rng, 1.0, model.input_gain_cv), 0.1, 10.0)), 4)
+             for m in gained_modules()}
+    return {"pixel_noise_sd": round(min(pixel, 64.0), 4), "proprio_noise_deg": round(min(proprio, 10.0), 4),
+            "input_gains": gains}
+
+
+def participant_row(seed: int, index: int) -> dict:
+    """What participants.tsv lists of a subject's brain side: its senses and one column per
+    module's input gain (``aip_input_gain``), and its trial seed."""
+    own = senses(seed, index)
+    gains = own.pop("input_gains")
+    return {**own, **{f"{m}_input_gain": g for m, g in gains.items()}, "trial_seed": subject_seed(seed, index)}
 
 
 def subject_seed(seed: int, index: int) -> int:
@@ -91,10 +116,13 @@ def participants_files(proto: dict, seed: int) -> dict[str, bytes]:
     if not proto.get("subjects"):
         return {}
     subs = imaging_subjects(proto, seed)
-    extra = {s.index: {**senses(seed, s.index), "trial_seed": subject_seed(seed, s.index)} for s in subs}
+    extra = {s.index: participant_row(seed, s.index) for s in subs}
     table = imaging.participants_table(subs, extra)
+    gain_columns = {f"{m}_input_gain": {"Description": f"synaptic gain of {m}'s population: every projection "
+                                        "into it weighs this factor; log-normal across subjects, mean 1, "
+                                        "CV 0.15 (assumption)"} for m in gained_modules()}
     sidecar = {**{k: v for k, v in imaging.SIDECAR.items() if k in ("participant_id", "subject")},
-               **PARTICIPANT_COLUMNS,
+               **PARTICIPANT_COLUMNS, **gain_columns,
                **{k: v for k, v in imaging.SIDECAR.items() if k not in ("participant_id", "subject")}}
     if proto["design"].get("hemodynamics") == "canonical":
         sidecar["hrf_peak_shift_s"] = {"Description": "0: the protocol asks for the canonical HRF for "

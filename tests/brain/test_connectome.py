@@ -132,6 +132,27 @@ def test_hemisphere_gain_gives_the_ipsilateral_population_a_weak_share():
     assert left.exc == pytest.approx(0.6 * 0.8) and right.exc == pytest.approx(0.15 * 0.6 * 0.8)
 
 
+def test_a_subjects_input_gain_scales_every_projection_into_the_module():
+    plain = Circuit(load_connectome("default"))
+    gained = Circuit(load_connectome("default"), input_gains={"aip": 1.5, "m1": 0.5})
+    for c in (plain, gained):
+        c.deliver("cip", {"estimate": 1})
+        c.deliver("lip", {"distance_mm": 1300, "reach_mm": 1200})  # out of reach: LIP inhibits
+        c.rates.update(cip_L=0.2, lip_L=0.1, pmv_L=0.8)
+    a, b = plain.synaptic("aip", "L"), gained.synaptic("aip", "L")
+    assert b.exc == pytest.approx(1.5 * a.exc) and b.inh == pytest.approx(1.5 * a.inh) and a.inh > 0
+    assert gained.synaptic("m1", "L").exc == pytest.approx(0.5 * plain.synaptic("m1", "L").exc)
+    # a gain changes recruitment, not only the signal: 0.08 is below AIP's threshold 0.15,
+    # 2 x 0.08 = 0.16 is above
+    weak, strong = Circuit(load_connectome("default")), Circuit(load_connectome("default"), input_gains={"aip": 2.0})
+    for c in (weak, strong):
+        c.deliver("cip", {"estimate": 1})
+        c.deliver("lip", {"distance_mm": 600, "reach_mm": 700})
+        c.rates.update(cip_L=0.2, lip_L=0.1)
+    assert not weak.gather("aip").recruited and strong.gather("aip").recruited
+    assert plain.synaptic("cip", "L").exc == pytest.approx(gained.synaptic("cip", "L").exc)  # no gain given: 1
+
+
 def test_lesions_remove_add_noise_and_time_windows():
     c = load_connectome("default")
     agnosia = Circuit(c, load_lesion("visual-agnosia", c))

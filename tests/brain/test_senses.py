@@ -97,3 +97,23 @@ def test_two_subjects_senses_make_the_same_trial_behave_differently():
     assert a["distance_mm"] != b["distance_mm"] != plain["distance_mm"]
     assert a["activations"]["CB_R"]["mean"] != b["activations"]["CB_R"]["mean"]
     assert a["activations"]["LIP_L"] != b["activations"]["LIP_L"]
+
+
+@pytest.mark.parametrize("gains", [{"aip": 0.0}, {"aip": float("nan")}, {"aip": True}, ["aip"], {"aip": 11}])
+def test_bad_input_gains_are_refused(gains):
+    with pytest.raises(UserError, match="input_gains"):
+        TrialInputs(input_gains=gains).check()
+
+
+@pytest.mark.rendered
+def test_a_subjects_input_gains_change_what_its_areas_do():
+    """Vision and planning only (no reach): the same trial, the same images, two subjects' gains."""
+    base = dict(object="box:60x60x120", distance_mm=600, slant_deg=30, view_deg=30, task="precision", seed=3,
+                execute=False)
+    plain = run_trial(TrialInputs(**base))
+    ones = run_trial(TrialInputs(**base, input_gains={"aip": 1.0, "cip": 1.0}))
+    assert ones["activations"] == plain["activations"]  # gains of 1: the trial it always was
+    strong = run_trial(TrialInputs(**base, input_gains={"aip": 1.3, "cip": 1.3}))
+    assert strong["activations"]["AIP_L"]["mean"] > plain["activations"]["AIP_L"]["mean"]
+    assert strong["activations"]["CIP_L"]["mean"] > plain["activations"]["CIP_L"]["mean"]
+    assert strong["activations"]["V1_L"] == plain["activations"]["V1_L"]  # no gain on V1: the same

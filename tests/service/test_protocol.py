@@ -123,6 +123,10 @@ def test_virtual_subjects_get_their_own_senses_seeds_and_defaults():
         assert t["inputs"]["pixel_noise_sd"] > 0 and t["inputs"]["proprio_noise_deg"] > 0
     senses = {(t["inputs"]["pixel_noise_sd"], t["inputs"]["proprio_noise_deg"]) for t in trials}
     assert len(senses) == 3  # one set of senses per subject
+    gains = {tuple(sorted(t["inputs"]["input_gains"].items())) for t in trials}
+    assert len(gains) == 3 and {"aip", "cip", "pmv", "m1"} <= set(trials[0]["inputs"]["input_gains"])
+    values = [g for t in trials for g in t["inputs"]["input_gains"].values()]
+    assert 0.5 < min(values) and max(values) < 2.0 and len(set(values)) > 10
     assert len({t["inputs"]["seed"] for t in trials}) == 12
     # subject 1 is the same subject whatever the number of subjects, and another seed its trials
     again = protocol.expand(_with_subjects(5, trials_per_condition=2))

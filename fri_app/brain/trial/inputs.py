@@ -30,6 +30,9 @@ class TrialInputs:
     # 0 (the default): the body's own readings, untouched.
     pixel_noise_sd: float = 0.0
     proprio_noise_deg: float = 0.0
+    # A virtual subject's synaptic gain of each module's population (module name -> factor on
+    # every projection into it; ``Circuit``); None or a module left out: 1.
+    input_gains: dict[str, float] | None = None
     # Which virtual subject of a study this trial belongs to (a label: the subject's parameters
     # are the fields above); None outside studies of virtual subjects.
     subject: int | None = None
@@ -54,8 +57,19 @@ class TrialInputs:
             raise UserError(f"pixel_noise_sd must be 0-64 grey levels, not {self.pixel_noise_sd!r}")
         if not (0.0 <= float(self.proprio_noise_deg) <= 10.0) or not math.isfinite(float(self.proprio_noise_deg)):
             raise UserError(f"proprio_noise_deg must be 0-10 deg, not {self.proprio_noise_deg!r}")
+        if self.input_gains is not None:
+            _check_gains(self.input_gains)
         if self.subject is not None and (isinstance(self.subject, bool) or int(self.subject) < 0):
             raise UserError(f"subject must be an index >= 0, not {self.subject!r}")
+
+
+def _check_gains(gains: Any) -> None:
+    if not isinstance(gains, dict):
+        raise UserError("input_gains must map module names to factors, e.g. {\"aip\": 1.1}")
+    for name, g in gains.items():
+        if not isinstance(name, str) or isinstance(g, bool) or not isinstance(g, (int, float)) \
+                or not math.isfinite(float(g)) or not (0.1 <= float(g) <= 10.0):
+            raise UserError(f"input_gains[{name!r}] must be a factor 0.1-10, not {g!r}")
 
 
 def _check_perturb(perturb: Any) -> None:

@@ -57,7 +57,8 @@ def run_trial(inputs: TrialInputs, record_dt_s: float = 0.05, out_dir: str | Pat
 
     sim = _body(inputs)
     truth = _truth(sim, inputs)
-    circuit = Circuit(connectome, lesion, rng=np.random.default_rng(int(inputs.seed) + 7919))
+    circuit = Circuit(connectome, lesion, rng=np.random.default_rng(int(inputs.seed) + 7919),
+                      input_gains=inputs.input_gains)
     rec = Recorder(circuit, sim, record_dt_s, frame_sink)
     sim.add_observer(rec, every_s=record_dt_s)
     trial = Trial(sim, circuit, rec, inputs, visual_brain or shared_visual_brain())
