@@ -351,6 +351,8 @@ class SceneMirror:
             centre = eye + _quat_rotate(np.asarray(handle.wxyz, float), np.array([0.0, 0.0, 1.0]))
             fov = float(handle.fov)
         with self._lock:
+            for cam in self._cameras:  # looking out of an eye, its own frustum would frame the view
+                cam["handle"].visible = kind != "eye"
             for client in self._server.get_clients().values():
                 client.camera.fov = fov
                 client.camera.up_direction = (0.0, 0.0, 1.0)

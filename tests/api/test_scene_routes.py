@@ -242,4 +242,7 @@ def test_the_view_buttons_point_the_camera_at_the_workspace_the_side_and_through
     forward = np.subtract(eye["look_at"], eye["position"])
     assert forward == pytest.approx(-data.cam_xmat[c].reshape(3, 3)[:, 2], abs=1e-6)  # MuJoCo looks along -z
     assert eye["fov_rad"] == pytest.approx(np.deg2rad(model.cam_fovy[c]))
+    assert not any(cam["handle"].visible for cam in mirror.cameras)  # no frustum around the eye's view
+    client.post("/api/scene/view", json={"view": "workspace"})
+    assert all(cam["handle"].visible for cam in mirror.cameras)
     assert client.post("/api/scene/view", json={"view": "top"}).status_code == 422

@@ -607,10 +607,10 @@ def test_compare_tests_the_interaction_of_two_runs_of_virtual_subjects(server, b
     import hashlib
 
     assert shown_blob_digest(page, "#interaction-img") == hashlib.sha256(png.content).hexdigest()
+    page.screenshot(path=str(ARTIFACTS / "dashboard-interaction.png"), full_page=True)
     # a run of one robot cannot be tested: the button says why
     if INTACT_RUNS:
         page.select_option("#compare-a", INTACT_RUNS[0])
         page.wait_for_function("document.querySelector('#interaction-go').disabled")
-    page.screenshot(path=str(ARTIFACTS / "dashboard-interaction.png"), full_page=True)
     assert console.errors == []
     page.close()
