@@ -391,3 +391,34 @@ def test_aip_taking_a_correction_is_work_that_grows_with_the_correction():
     # 6 mm z correction adds 2*4 + 6/5 = 9.2 of work, shared by the 4 motor-dominant units.
     assert small == pytest.approx(_aip_level(None, (), 4, 9.2))
     assert aip_mod.correction_work(None, 4) == 0.0
+
+
+def test_m1_units_are_cosine_tuned_to_the_movement_and_their_mean_is_its_drive():
+    from fri_app.brain.modules.m1 import M1, PREFERRED, motor_drive, tuned_rates, velocity
+
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        q0, f0 = rng.normal(0, 1, 7), rng.normal(0, 1, 3)
+        dq, df = rng.normal(0, 0.02, 7) * rng.uniform(0.1, 5), rng.normal(0, 0.05, 3)
+        d = motor_drive(q0, q0 + dq, f0, f0 + df, 0.05)
+        v = velocity(q0, q0 + dq, f0, f0 + df, 0.05)
+        r = tuned_rates(d, v)
+        assert r.mean() == pytest.approx(d, abs=1e-12) and r.min() >= -1e-12 and r.max() <= 1 + 1e-12
+        # each unit's rate is linear in the cosine to its preferred direction (Georgopoulos 1982)
+        cos = PREFERRED @ (v / np.linalg.norm(v))
+        slope, intercept = np.polyfit(cos, r, 1)
+        assert intercept == pytest.approx(d) and np.allclose(r, intercept + slope * cos)
+        # the population vector points along the movement
+        pv = (r - r.mean()) @ PREFERRED
+        assert pv @ v / (np.linalg.norm(pv) * np.linalg.norm(v)) == pytest.approx(1.0)
+    # the same speed in another direction: another pattern, the same level
+    a = tuned_rates(0.4, np.eye(10)[0])
+    b = tuned_rates(0.4, np.eye(10)[3])
+    assert a.mean() == pytest.approx(b.mean()) and not np.allclose(a, b)
+    assert not tuned_rates(0.0, np.zeros(10)).any()
+    m1 = M1()
+    m1.observe({"joint_angles_rad": [0.0] * 7, "finger_flexion_rad": {"e1": 0, "e2": 0, "e3": 0}}, 0.0)
+    rec = m1.observe({"joint_angles_rad": [0.03] + [0.0] * 6, "finger_flexion_rad": {"e1": 0, "e2": 0, "e3": 0}},
+                     0.05)
+    assert rec.level == pytest.approx(rec.quantities["drive"], abs=1e-4) and rec.quantities["units"] == 60
+    assert 0 < rec.quantities["active_units"] < 60

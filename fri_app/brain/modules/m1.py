@@ -2,9 +2,21 @@
 
 M1 is the only module that commands ``sim.motor`` during the reach and grasp. Each step of PMv's
 program becomes one primitive call (open, spread, move to the via-posture, straight approach,
-close until contact, close firmly, lift, hold). Its activation is the motor drive it produces,
-measured from the movement itself: the speed of the arm's joints and of the fingers between two
-readings of proprioception, on a saturating scale.
+close until contact, close firmly, lift, hold). Its activity is a population of units tuned
+to the movement it produces, read from proprioception between two readings:
+
+- each unit has a preferred direction in joint-velocity space (the 7 arm joints and the 3 fingers'
+  flexion) and fires as ``d · (1 + k · cos θ)``, θ the angle between the movement and its
+  preferred direction — the cosine tuning Georgopoulos, Kalaska, Caminiti & Massey (1982,
+  J Neurosci 2:1527-1537) found in 75 % of directionally tuned motor-cortex cells,
+  ``D = b0 + c1 cos(θ − θ0)``; tuning in joint space rather than hand space follows Mussa-Ivaldi
+  (1988, Neurosci Lett 91:106-111), who showed that units coding muscle/joint state give the same
+  single-cell and population tuning;
+- ``d`` is the movement's drive (the joints' and fingers' speed on a saturating scale) and ``k``
+  the depth of the tuning, 1 until a unit would exceed its maximum rate (then ``(1 − d)/d``);
+- preferred directions come in opposite pairs, so the population's mean rate — its level — is the
+  drive, whatever the direction, and the population vector (Σ rate · preferred direction) points
+  along the movement.
 """
 from __future__ import annotations
 
@@ -14,6 +26,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from fri_app.brain.modules.base import ActivationRecord, Module
+from fri_app.brain.populations import activity
 
 ARM_SPEED_SCALE_RAD_S = 0.8  # joint speed (norm over the 7 joints) at which the arm term is 1 − e^(−1)
 FINGER_SPEED_SCALE_RAD_S = 1.5
@@ -22,6 +35,43 @@ FINGER_SPEED_SCALE_RAD_S = 1.5
 OPEN_FLEX_RAD = -0.55
 GUARD_MM = 40.0  # the last part of a straight approach is made in steps, feeling for touch
 GUARD_STEP_MM = 20.0
+N_BASES = 3             # 60 units: three random orthonormal bases of the 10-D velocity space, ±
+PREFERRED_SEED = 1982   # the preferred directions are fixed: one M1, whichever trial
+
+
+def preferred_directions(bases: int = N_BASES, dims: int = 10) -> np.ndarray:
+    """Unit vectors spread evenly over the directions of joint velocity, each with its opposite:
+    ``bases`` random orthonormal bases, so that Σ p pᵀ is isotropic and the population vector
+    points exactly along the movement."""
+    rng = np.random.default_rng(PREFERRED_SEED)
+    half = np.concatenate([np.linalg.qr(rng.standard_normal((dims, dims)))[0].T for _ in range(bases)])
+    return np.concatenate([half, -half])
+
+
+PREFERRED = preferred_directions()
+
+
+def velocity(q_prev: Sequence[float], q_now: Sequence[float], f_prev: Sequence[float],
+             f_now: Sequence[float], dt_s: float) -> np.ndarray:
+    """The movement as one vector: joint and finger speeds, each on the drive's scale."""
+    v = np.zeros(PREFERRED.shape[1])
+    if dt_s <= 0:
+        return v
+    arm = np.subtract(q_now, q_prev)[:7] / dt_s / ARM_SPEED_SCALE_RAD_S
+    fingers = 0.5 * np.subtract(f_now, f_prev)[:3] / dt_s / FINGER_SPEED_SCALE_RAD_S
+    v[:arm.size] = arm
+    v[7:7 + fingers.size] = fingers
+    return v
+
+
+def tuned_rates(drive: float, v: np.ndarray) -> np.ndarray:
+    """The units' rates for a movement of drive ``drive`` along ``v`` (module docstring)."""
+    speed = float(np.linalg.norm(v))
+    if drive <= 0.0 or speed == 0.0:
+        return np.zeros(PREFERRED.shape[0])
+    cos = PREFERRED @ (v / speed)
+    depth = min(1.0, (1.0 - drive) / drive)
+    return drive * (1.0 + depth * cos)
 
 
 def motor_drive(q_prev: Sequence[float], q_now: Sequence[float], f_prev: Sequence[float],
@@ -131,9 +181,10 @@ class M1(Module):
         """The drive M1 produced since the last reading (from the movement itself)."""
         q = list(proprioception["joint_angles_rad"])
         f = list(proprioception.get("finger_flexion_rad", {}).values())
-        drive = 0.0
+        drive, v = 0.0, np.zeros(PREFERRED.shape[1])
         if self._last is not None:
             t0, q0, f0 = self._last
             drive = motor_drive(q0, q, f0, f, t_s - t0)
+            v = velocity(q0, q, f0, f, t_s - t0)
         self._last = (t_s, q, f)
-        return self.record(drive, t_s=t_s, drive=round(drive, 4))
+        return self.respond(activity(tuned_rates(drive, v)), t_s=t_s, drive=round(drive, 4))
