@@ -14,8 +14,8 @@ import numpy as np
 
 from fri_app.brain.modules.cip import AOS, CIP, SOS
 from fri_app.brain.modules.lip import LIP
-from fri_app.brain.modules.loc import LOC
-from fri_app.brain.modules.v1 import V1, analyse_eye
+from fri_app.brain.modules.loc import LOC, field_confidence
+from fri_app.brain.modules.v1 import V1, analyse_eye, hemifield_curvedness
 from fri_app.brain.modules.v3 import V3, head_frame
 from fri_app.brain.modules.v4 import CLASSES, V4
 
@@ -57,6 +57,14 @@ def cannot_see(reason: str, records: list, extra: Mapping[str, Any] | None = Non
             "slant_reliability_weighted_deg": None,
             "size_mm": None, "sos": None, "aos": None, "object_estimate": None,
             "records": records, "activations": _activations(records), **(extra or {})}
+
+
+def _field_curvedness(v1_out: Mapping[str, Any], width_px: int, hemisphere: str) -> float | None:
+    """The curved share of the outline in a hemisphere's hemifield, over both eyes (None: none of
+    the outline lies there in either eye)."""
+    values = [c for c in (hemifield_curvedness(v1_out[eye], width_px, hemisphere) for eye in ("left", "right"))
+              if c is not None]
+    return float(np.mean(values)) if values else None
 
 
 def _activations(records) -> dict[str, Any]:
@@ -125,6 +133,8 @@ class _Scene:
         self.removed = removed
         self.use_shape = use_shape_for_pose
         self.records: list = []
+        self.sensors_width = 0
+        self.field_confidence: dict | None = None
 
     def _both(self, pair, **inputs):
         """Both hemispheres' module work on the same inputs: the left's outputs, both records."""
@@ -137,6 +147,7 @@ class _Scene:
         cam = sensors.camera_model()
         # V1 on the initial pair (both hemispheres see both eyes' images; each reports its hemifield)
         images = sensors.stereo_images()
+        self.sensors_width = int(images[0].shape[1])
         v1_out = self._both(self.brain.v1, images=images)
         if not v1_out["seen"]:
             return cannot_see(v1_out["reason"], self.records)
@@ -178,12 +189,26 @@ class _Scene:
             "records": self.records, "activations": _activations(self.records),
         }
 
+    def _each(self, pair, own: dict, **shared):
+        """Each hemisphere's module on the shared inputs and its own (``own``: hemisphere ->
+        inputs): both outputs, both records."""
+        outs = []
+        for module in pair:
+            out, rec = module.work(**shared, **own[module.hemisphere])
+            outs.append(out)
+            self.records.append(rec)
+        return outs
+
     def _classify(self, v1_out):
-        """V4: shape class from curvedness (ventral stream); (class, confidence, rule)."""
+        """V4: shape class from curvedness (ventral stream); (class, confidence, rule). Each
+        hemisphere's V4 sees the outline in its hemifield; the class is the whole outline's."""
         if "v4" in self.removed:
+            self.field_confidence = None
             return None, {k: None for k in CLASSES}, "lesioned"
-        v4_out = self._both(self.brain.v4, curvedness=v1_out["curvedness"])
-        return v4_out["class"], v4_out["class_confidence"], v4_out["rule"]
+        own = {h: {"field_curvedness": _field_curvedness(v1_out, self.sensors_width, h)} for h in ("L", "R")}
+        left, right = self._each(self.brain.v4, own, curvedness=v1_out["curvedness"])
+        self.field_confidence = {"L": left["field_class_confidence"], "R": right["field_class_confidence"]}
+        return left["class"], left["class_confidence"], left["rule"]
 
     def _estimate(self, corners, pose_class, distance, v3_out, initial_frame) -> dict[str, Any]:
         """CIP: slant, size and world pose (nothing when CIP is lesioned)."""
@@ -212,6 +237,8 @@ class _Scene:
         streams); (identity, confidence, knowledge)."""
         if "loc" in self.removed or "v4" in self.removed:
             return None, None, None
-        loc_out = self._both(self.brain.loc, shape_class=shape_class, class_confidence=confidence,
-                             size_mm=cip_out["size_mm"])
+        fc = self.field_confidence
+        own = {h: {"field_confidence": field_confidence(fc[h], fc["R" if h == "L" else "L"])} for h in ("L", "R")}
+        loc_out = self._each(self.brain.loc, own, shape_class=shape_class, class_confidence=confidence,
+                             size_mm=cip_out["size_mm"])[0]
         return loc_out["identity"], loc_out["identity_confidence"], loc_out["knowledge"]

@@ -129,13 +129,17 @@ def test_editing_a_rule_in_the_connectome_file_changes_the_trial(tmp_path):
 
 def test_left_and_right_areas_are_computed_from_their_own_hemifields():
     """A box seen at 30° of slant shows more of one face on one side of fixation: the left and
-    right V1 and V3 differ somewhere in the trial (each sees its contralateral hemifield), and M1's
+    right V1, V3, V4 and LOC differ somewhere in the trial (each sees its contralateral hemifield), and M1's
     ipsilateral share stays below the contralateral one."""
     r = run_trial(TrialInputs(task="power", **SHAPES["box"]))
     areas = r["timeseries"]["areas"]
     for area in ("V1", "V3", "V4"):
         gap = max(abs(a - b) for a, b in zip(areas[f"{area}_L"], areas[f"{area}_R"]))
         assert gap > 0.01, area
+    # LOC sees both hemifields, the ipsilateral one at 36 % (Hemond et al. 2007): its sides differ
+    # less, but they differ
+    gap = max(abs(a - b) for a, b in zip(areas["LOC_L"], areas["LOC_R"]))
+    assert gap > 1e-3, gap
     assert r["activations"]["M1_L"]["peak"] > 2 * r["activations"]["M1_R"]["peak"] > 0
 
 

@@ -259,3 +259,30 @@ def test_cip_reliability_weighted_merge_uses_the_learnt_table():
     out, _ = cip.CIP(sse=table).work(corners=corners, shape_class="box", distance_mm=dist, head_frame=frame)
     weighted = 0.75 * out["slant_deg"][10] + 0.25 * out["slant_deg"][9]
     assert out["slant_reliability_weighted_deg"] == pytest.approx(weighted)
+
+
+def test_each_hemisphere_sees_the_curvedness_of_its_own_hemifield_and_loc_pools_the_other_at_36_percent():
+    from fri_app.brain.modules.loc import IPSILATERAL_SHARE, field_confidence
+    from fri_app.brain.modules.v1 import EyeView, hemifield_curvedness
+    from fri_app.brain.modules.v4 import V4
+
+    # a contour of 100 points: the left half of the image (x < 50) straight, the right half curved
+    xs = np.concatenate([np.linspace(10, 49, 50), np.linspace(51, 90, 50)])
+    contour = np.column_stack([xs, np.full(100, 40.0)])
+    view = EyeView(found=True, contour=contour, straight_runs=[(0, 49)])
+    # the left hemisphere sees the right hemifield (x >= centre) and vice versa
+    assert hemifield_curvedness(view, 100, "L") == pytest.approx(1.0)
+    assert hemifield_curvedness(view, 100, "R") == pytest.approx(0.0)
+    assert hemifield_curvedness(EyeView(found=False), 100, "L") is None
+    v4 = V4("L")
+    whole, rec_whole = v4.work(curvedness=0.5)
+    curved, rec_curved = v4.work(curvedness=0.5, field_curvedness=0.8)
+    straight, rec_straight = v4.work(curvedness=0.5, field_curvedness=0.1)
+    # the class is the whole outline's; what the units do is the hemifield's
+    assert whole["class"] == curved["class"] == straight["class"]
+    assert whole["class_confidence"] == curved["class_confidence"] == straight["class_confidence"]
+    assert curved["field_class_confidence"] != straight["field_class_confidence"]
+    assert rec_curved.level != rec_straight.level
+    mixed = field_confidence({"box": 1.0, "sphere": 0.0}, {"box": 0.0, "sphere": 1.0})
+    assert mixed["box"] == pytest.approx(1 / (1 + IPSILATERAL_SHARE))
+    assert mixed["sphere"] == pytest.approx(IPSILATERAL_SHARE / (1 + IPSILATERAL_SHARE))

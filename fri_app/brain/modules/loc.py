@@ -60,6 +60,21 @@ def recognise(shape_class: str | None, class_confidence: Mapping[str, float | No
             "scores": listing}
 
 
+# LO answers to the ipsilateral hemifield at 36 % of its response to the contralateral one
+# (Hemond, Kanwisher & Op de Beeck 2007, PLoS ONE 2:e574; J Vis abstract: "a response to ipsilateral
+# stimuli that was 45% and 36% the magnitude of the response to contralateral stimuli in OFA and LO").
+IPSILATERAL_SHARE = 0.36
+
+
+def field_confidence(own: Mapping[str, float | None], other: Mapping[str, float | None],
+                     ipsilateral: float = IPSILATERAL_SHARE) -> dict[str, float]:
+    """A hemisphere's class evidence: its own V4's, plus the other hemisphere's at the ipsilateral
+    share, normalised."""
+    keys = set(own) | set(other)
+    return {k: (float(own.get(k) or 0.0) + ipsilateral * float(other.get(k) or 0.0)) / (1.0 + ipsilateral)
+            for k in keys}
+
+
 def loc_units(scores: Sequence[Mapping[str, Any]], knowledge: Sequence[Mapping[str, Any]]) -> Activity:
     """One unit per stored object, at its match score (0 for objects outside the best matches)."""
     by_name = {entry["name"]: float(entry["score"]) for entry in scores or []}
@@ -69,11 +84,15 @@ def loc_units(scores: Sequence[Mapping[str, Any]], knowledge: Sequence[Mapping[s
 class LOC(Module):
     """Object identity and recalled knowledge from V4's class and CIP's size.
 
-    inputs: ``shape_class``, ``class_confidence`` (V4), ``size_mm`` (CIP, or None).
+    inputs: ``shape_class``, ``class_confidence`` (V4), ``size_mm`` (CIP, or None);
+    ``field_confidence``: this hemisphere's class evidence (its own V4's and, at
+    :data:`IPSILATERAL_SHARE`, the other's; None: ``class_confidence``).
     outputs: ``identity`` (name or None = unknown), ``identity_confidence``, ``knowledge``
-    (mass_kg, friction, compliance, grasps: [{grip, success}]) or None.
-    The level is the mean rate of LOC's units: one per known object, firing at how well the seen
-    class and size match it (IT's object-selective units; unmatched objects stay silent).
+    (mass_kg, friction, compliance, grasps: [{grip, success}]) or None — from the whole outline's
+    class, both hemispheres pooled.
+    The level is the mean rate of this hemisphere's units: one per known object, firing at how well
+    the class evidence this hemisphere has and the size match it (IT's object-selective units;
+    unmatched objects stay silent).
     """
 
     name = "loc"
@@ -85,9 +104,10 @@ class LOC(Module):
         super().__init__(hemisphere)
         self.knowledge = knowledge if knowledge is not None else load_knowledge()
 
-    def work(self, *, shape_class, class_confidence, size_mm, **_: Any):
+    def work(self, *, shape_class, class_confidence, size_mm, field_confidence=None, **_: Any):
         res = recognise(shape_class, class_confidence or {}, size_mm, self.knowledge)
-        rec = self.respond(loc_units(res["scores"], self.knowledge), compared=res["compared"],
-                           match=res["confidence"], identity=res["identity"])
+        own = res if field_confidence is None else recognise(shape_class, field_confidence, size_mm, self.knowledge)
+        rec = self.respond(loc_units(own["scores"], self.knowledge), compared=res["compared"],
+                           match=own["confidence"], identity=res["identity"])
         return {"identity": res["identity"], "identity_confidence": res["confidence"],
                 "knowledge": res["knowledge"], "candidates": res["scores"]}, rec

@@ -377,6 +377,22 @@ def hemifield_mask(points: np.ndarray, width_px: int, hemisphere: str) -> np.nda
     return points[:, 0] >= cx if hemisphere == "L" else points[:, 0] < cx
 
 
+def hemifield_curvedness(view: EyeView, width_px: int, hemisphere: str) -> float | None:
+    """The curved share of the part of one eye's contour in a hemisphere's hemifield (what that
+    hemisphere's ventral areas see of the outline); None when none of it lies there."""
+    if view.contour is None or not len(view.contour):
+        return None
+    n = len(view.contour)
+    straight = np.zeros(n, dtype=bool)
+    for a, b in view.straight_runs:
+        idx = np.arange(a, a + ((b - a) % n) + 1) % n
+        straight[idx] = True
+    inside = hemifield_mask(np.asarray(view.contour, float), width_px, hemisphere)
+    if not inside.any():
+        return None
+    return float(1.0 - straight[inside].mean())
+
+
 def edge_rates(view: EyeView, width_px: int, diag_px: float, hemisphere: str) -> np.ndarray:
     """One eye's orientation units: contour length at each orientation in the hemifield."""
     if view.contour is None or len(view.contour) < 3:

@@ -138,12 +138,17 @@ def v4_units(curvedness: float | None, memberships) -> Activity:
 class V4(Module):
     """Shape class with a confidence per class from V1's curved fraction of the contour.
 
-    inputs: ``curvedness`` (V1, mean of both eyes) or None when V1 saw nothing.
+    inputs: ``curvedness`` (V1, mean of both eyes) or None when V1 saw nothing;
+    ``field_curvedness``: the curved share of the outline in this hemisphere's (contralateral)
+    hemifield, as V1 of this hemisphere sees it (None: the whole outline's).
     outputs: ``class`` (box | cylinder | sphere | None), ``class_confidence`` {class: p},
-    ``rule`` (confident, box-cylinder fallback, not classified).
-    The level is the mean rate of V4's units: curvedness-tuned units (Gaussian over the curved
-    fraction of the contour, Pasupathy & Connor) and one class unit per shape class firing at its
-    membership.
+    ``rule`` (confident, box-cylinder fallback, not classified) — the class of the whole outline,
+    the two hemispheres' evidence pooled — and ``field_class_confidence``, this hemisphere's own.
+    The level is the mean rate of this hemisphere's units: curvedness-tuned units (Gaussian over the
+    curved fraction of the contour in its hemifield, Pasupathy & Connor) and one class unit per
+    shape class firing at its membership for that part of the outline. V4 is retinotopic: its units
+    see the contralateral hemifield, as V1's do (assumption: no measurement of V4's ipsilateral
+    share was read).
     """
 
     name = "v4"
@@ -155,12 +160,18 @@ class V4(Module):
         super().__init__(hemisphere)
         self.classifier = classifier or CurvednessClassifier.load()
 
-    def work(self, *, curvedness, **_: Any):
+    def work(self, *, curvedness, field_curvedness: float | None = None, **_: Any):
         if curvedness is None or not math.isfinite(curvedness):
-            return ({"class": None, "class_confidence": {k: None for k in CLASSES}, "rule": "no contour"},
+            return ({"class": None, "class_confidence": {k: None for k in CLASSES}, "rule": "no contour",
+                     "field_class_confidence": {k: None for k in CLASSES}},
                     self.respond(v4_units(None, {}), curvedness=None, evidence=0.0))
         cls, p, rule = self.classifier.classify(curvedness)
-        evidence = max(p.values())
-        return ({"class": cls, "class_confidence": p, "rule": rule},
-                self.respond(v4_units(float(curvedness), p), curvedness=float(curvedness), evidence=evidence,
-                             rule=rule))
+        own = curvedness if field_curvedness is None else field_curvedness
+        if own is None or not math.isfinite(own):
+            own_p: dict = {k: None for k in CLASSES}
+            rec = self.respond(v4_units(None, {}), curvedness=None, evidence=0.0)
+        else:
+            _, own_p, own_rule = self.classifier.classify(float(own))
+            rec = self.respond(v4_units(float(own), own_p), curvedness=float(own),
+                               evidence=max(own_p.values()), rule=own_rule)
+        return {"class": cls, "class_confidence": p, "rule": rule, "field_class_confidence": own_p}, rec
