@@ -64,7 +64,8 @@ def run_trial(inputs: TrialInputs, record_dt_s: float = RECORD_DT_S, out_dir: st
 
     sim = _body(inputs)
     truth = _truth(sim, inputs)
-    circuit = Circuit(connectome, lesion, rng=np.random.default_rng(int(inputs.seed) + 7919))
+    circuit = Circuit(connectome, lesion, rng=np.random.default_rng(int(inputs.seed) + 7919),
+                      input_gains=inputs.input_gains)
     rec = Recorder(circuit, sim, record_dt_s, frame_sink)
     # The brain senses at its own step, before a sample that falls at the same time is recorded:
     # the recording step changes what the record holds, never what the trial does.
