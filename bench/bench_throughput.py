@@ -243,7 +243,7 @@ def bench_run(workers: int, tpc: int) -> dict:
             "load": _uptime()}
 
 
-def plot(runs: list[dict], warm_s: float, path: Path) -> None:
+def plot(runs: list[dict], warm_s: float, path: Path, note: str = "") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -258,7 +258,7 @@ def plot(runs: list[dict], warm_s: float, path: Path) -> None:
             ax.plot(xs, [x * warm_s / w for x in xs], ":", color=colour, label=f"n · warm trial / {w}")
     ax.set_xlabel("trials in the run")
     ax.set_ylabel("wall time (s)")
-    ax.set_title(f"{PROTOCOL}: run time vs trials and workers")
+    ax.set_title(f"{PROTOCOL}: run time vs trials and workers" + (f"\n{note}" if note else ""), fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -309,12 +309,15 @@ def main() -> int:
                 r = bench_run(w, tpc)
                 r["fixed_s"] = round(r["wall_s"] - r["trials"] * warm / w, 2)
                 r["fixed_in_warm_trials"] = round(r["fixed_s"] / warm, 1)
+                r["outside_trials_phase_s"] = round(r["wall_s"] - r["trials_phase_s"], 2)  # load-proof
                 out["runs"].append(r)
                 print(f"fri run, {r['trials']} trials, {w} worker(s): {r['wall_s']} s (trials {r['trials_phase_s']} s, "
                       f"after {r['after_trials_s']} s); fixed {r['fixed_s']} s = {r['fixed_in_warm_trials']} warm "
                       f"trials; stored {r['stored_result_bytes_per_trial']} B/trial; folder {r['run_folder_bytes']} B, "
                       f"export {r['export_bytes']} B   [{r['load']}]", flush=True)
-        plot(out["runs"], warm, Path(args.plot))
+        loads = [float(r["load"].split(":")[1].split(",")[0]) for r in out["runs"]]
+        plot(out["runs"], warm, Path(args.plot),
+             note=f"warm trial {warm:.2f} s; load average {min(loads):.1f}-{max(loads):.1f} on 2 cores")
         print(f"plot: {args.plot}")
     out["end"] = _uptime()
     if args.json:
