@@ -12,18 +12,23 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
-from scipy import ndimage, stats
 
 from fri_app.common.errors import UserError
+from fri_app.common.lru import LRU
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 HIGH_PASS_HZ = 1.0 / 128.0
 
 
 def check_events(events) -> pd.DataFrame:
     """A BIDS-style events table (onset, duration, trial_type), validated."""
+    import pandas as pd
+
     if not isinstance(events, pd.DataFrame):
         events = pd.DataFrame(events)
     missing = [c for c in ("onset", "duration", "trial_type") if c not in events.columns]
@@ -43,12 +48,27 @@ def check_events(events) -> pd.DataFrame:
     return out.sort_values("onset").reset_index(drop=True)
 
 
+# Design matrices built, by scan times, events, HRF and high-pass: an analysis asks for one
+# subject's several times (its fit, its BIDS design.tsv) and subjects laid out alike share one;
+# nilearn takes ~20-60 ms a matrix (its checks and the HRF convolution at 50x oversampling).
+DESIGNS_KEPT = 64
+_designs: LRU = LRU(max_items=DESIGNS_KEPT)
+
+
 def design_matrix(frame_times_s: np.ndarray, events: pd.DataFrame, hrf: str = "spm",
                   high_pass_hz: float = HIGH_PASS_HZ) -> pd.DataFrame:
+    """nilearn's first-level design matrix (the conditions convolved with ``hrf``, cosine drifts
+    up to ``high_pass_hz``), built once per design: a copy of the one kept."""
+    times = np.asarray(frame_times_s, float)
+    ev = check_events(events)
+    key = (times.tobytes(), tuple(ev.itertuples(index=False, name=None)), str(hrf), float(high_pass_hz))
+    return _designs.get_or_build(key, lambda: _build_design(times, ev, hrf, high_pass_hz)).copy()
+
+
+def _build_design(times: np.ndarray, events: pd.DataFrame, hrf: str, high_pass_hz: float):
     from nilearn.glm.first_level import make_first_level_design_matrix
 
-    return make_first_level_design_matrix(np.asarray(frame_times_s, float), check_events(events),
-                                          hrf_model=hrf, drift_model="cosine",
+    return make_first_level_design_matrix(times, events, hrf_model=hrf, drift_model="cosine",
                                           high_pass=high_pass_hz)
 
 
@@ -127,6 +147,21 @@ def ar1_coefficients(residuals: np.ndarray, X: np.ndarray, bias_correct: bool = 
     c1 = np.einsum("tv,tv->v", y[1:], y[:-1])
     if not bias_correct:
         return (c1 / (n - 1)) / (c0 / n)
+    X = np.ascontiguousarray(X, dtype=float)
+    expected, grid = _bias_table.get_or_build((X.shape, X.tobytes()), lambda: _ar1_bias_table(X))
+    observed = c1 / np.where(c0 > 0, c0, 1.0)
+    return np.interp(observed, expected, grid)
+
+
+# The bias correction's table depends on the design alone: built once per design matrix (an
+# n x n product and a 200-point polynomial table, ~10-40 ms at 100-300 scans) instead of for
+# every subject's voxel fit and area fit.
+_bias_table: LRU = LRU(max_items=DESIGNS_KEPT)
+
+
+def _ar1_bias_table(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(expected residual lag-1 ratio, the AR(1) coefficients it comes from) for design ``X``."""
+    n = X.shape[0]
     R = np.eye(n) - X @ np.linalg.pinv(X)
     RSR_t = (R @ np.eye(n, k=1) @ R).T  # tr(S R Sig R) = tr(R S R Sig) = sum((R S R)' * Sig)
     lags = np.abs(np.subtract.outer(np.arange(n), np.arange(n))).ravel()
@@ -136,8 +171,7 @@ def ar1_coefficients(residuals: np.ndarray, X: np.ndarray, bias_correct: bool = 
     grid = np.linspace(-0.95, 0.95, 200)
     powers = grid[:, None] ** np.arange(n)[None, :]
     expected = (powers @ coef_num) / (powers @ coef_den)
-    observed = c1 / np.where(c0 > 0, c0, 1.0)
-    return np.interp(observed, expected, grid)
+    return expected, grid
 
 
 def fit(Y: np.ndarray, design: pd.DataFrame, conditions, noise_model: str = "ar1",
@@ -166,23 +200,46 @@ def fit(Y: np.ndarray, design: pd.DataFrame, conditions, noise_model: str = "ar1
     elif pool != "voxel":
         raise UserError(f"unknown AR pooling {pool!r}; use global or voxel")
     binned = (rho * bins).astype(int) * 1.0 / bins  # as nilearn's run_glm
-    labels = np.array([str(v) for v in binned])
+    values, which = np.unique(binned, return_inverse=True)
+    names = np.array([str(v) for v in values])  # nilearn's labels: str of each voxel's AR(1)
+    labels = names[which.ravel()]
+    if values.size == 1:  # pooled: one model for every voxel, no column selection (a copy of Y)
+        return Fit(labels, {names[0]: ARModel(X, values[0]).fit(Y)}, design, list(conditions), rho)
     results = {}
-    for value in np.unique(binned):
-        sel = binned == value
-        results[str(value)] = ARModel(X, value).fit(Y[:, sel])
+    for k, value in enumerate(values):
+        results[names[k]] = ARModel(X, value).fit(Y[:, which.ravel() == k])
     return Fit(labels, results, design, list(conditions), rho)
 
 
-@dataclass
 class ContrastMaps:
-    """t, z, p (one-sided, positive direction, as nilearn's p_value), two-sided p, effect."""
+    """t, z, p (one-sided, positive direction, as nilearn's p_value), two-sided p, effect.
 
-    name: str
-    t: np.ndarray
-    z: np.ndarray
-    p: np.ndarray
-    effect: np.ndarray
+    The statistics are nilearn's ``Contrast``'s, computed when first read: a group's first
+    levels need only the subjects' effects, and Student's t survival function and CDF over a
+    whole brain are the costliest part of a contrast (~20 ms each per 50 000 voxels)."""
+
+    def __init__(self, name: str, con) -> None:
+        self.name = name
+        self._con = con
+        self.effect = np.asarray(con.effect_size()).ravel()
+        self._z = self._p = None
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.asarray(self._con.stat_ if self._con.stat_ is not None else self._con.stat())
+
+    @property
+    def z(self) -> np.ndarray:
+        if self._z is None:
+            self._z = np.asarray(self._con.z_score())
+        return self._z
+
+    @property
+    def p(self) -> np.ndarray:
+        if self._p is None:  # z_score computed it on the way: the same values
+            self._p = np.asarray(self._con.p_value_ if self._con.p_value_ is not None
+                                 else self._con.p_value())
+        return self._p
 
     @property
     def p_two_sided(self) -> np.ndarray:
@@ -193,9 +250,7 @@ def contrast(glm: Fit, expr: str) -> ContrastMaps:
     from nilearn.glm.contrasts import compute_contrast
 
     vec = contrast_vector(expr, glm.design.columns, glm.conditions)
-    con = compute_contrast(glm.labels, glm.results, vec, stat_type="t")
-    return ContrastMaps(expr, np.asarray(con.stat()), np.asarray(con.z_score()),
-                        np.asarray(con.p_value()), np.asarray(con.effect_size()).ravel())
+    return ContrastMaps(expr, compute_contrast(glm.labels, glm.results, vec, stat_type="t"))
 
 
 def z_threshold(z: np.ndarray, p_value: float = 0.001, correction: str = "none",
@@ -203,6 +258,8 @@ def z_threshold(z: np.ndarray, p_value: float = 0.001, correction: str = "none",
     """The |z| above which a voxel is significant, as nilearn's ``threshold_stats_img``:
     correction "none" (height_control "fpr") at ``p_value``, "fdr" (Benjamini-Hochberg) or
     "bonferroni" at ``alpha``; two-sided halves the level and tests |z|."""
+    from scipy import stats
+
     if correction == "none":
         if not (0 < p_value < 1):
             raise UserError("p threshold must be in (0, 1)")
@@ -225,6 +282,8 @@ def clusters(z_vol: np.ndarray, threshold: float, min_voxels: int = 1, two_sided
     """Connected (26-neighbour) supra-threshold clusters of a 3-D z volume, largest first.
 
     Each: sign, size (voxels), peak index (i, j, k), peak z."""
+    from scipy import ndimage
+
     out = []
     signs = (1, -1) if two_sided else (1,)
     structure = np.ones((3, 3, 3), bool)

@@ -71,8 +71,16 @@ def collect_fits(first_level, contrasts) -> Fits:
     return Fits(first, effects, Y_area_sum / n_averaged, Y_first, n_averaged)
 
 
+def area_weights(profiles: np.ndarray) -> np.ndarray:
+    """Each area's profile as weights summing to 1 (in the profiles' own precision), held as
+    float64: the scans are float64, and a float32 operand sends ``scans @ weights.T`` through
+    numpy's casting loop instead of BLAS (measured 1.4 s instead of ~10 ms for 80 scans x
+    53 608 voxels x 21 areas)."""
+    return (profiles / profiles.sum(axis=1, keepdims=True)).astype(np.float64)
+
+
 def _fit_subjects(sim: Simulation, seed: int, X, conditions, contrasts) -> Fits:
-    weights = sim.profiles / sim.profiles.sum(axis=1, keepdims=True)
+    weights = area_weights(sim.profiles)
 
     def first_level():
         for subject in range(sim.design["subjects"]):

@@ -176,7 +176,7 @@ def analyse_subjects(trials, design: dict | None, contrasts: list[str], seed: in
     runs = subject_runs(trials, design, seed, snr, library, subjects)
     designs = _designs(runs, contrasts)
     atlas = _atlas(runs)
-    weights = atlas.profiles / atlas.profiles.sum(axis=1, keepdims=True)
+    weights = fit.area_weights(atlas.profiles)
 
     def first_level():
         for n, (sr, (X, conditions)) in enumerate(zip(runs, designs)):
