@@ -1,6 +1,6 @@
 """A run's analysis: its inputs from the store, the study made of them, and what is kept of it —
-``analysis.json`` and each 1 mm map (``map:<name>``, .nii.gz) as artifacts in the store, and an
-:class:`Analysis` in memory.
+``analysis.json`` and each map (``map:<name>``, .nii.gz: a statistic on the study grid, an
+activation map at 1 mm) as artifacts in the store, and an :class:`Analysis` in memory.
 
 The analysis is ``fri_app.imaging.study.analyse`` over the stored trials' activation series; it is
 deterministic for the stored trials and the protocol seed, so it is rebuilt on demand. A process
@@ -53,15 +53,26 @@ def floats(values) -> list[float]:
 
 
 def decode_nifti(blob: bytes):
-    """A .nii.gz as a ``nibabel.Nifti1Image``."""
+    """A stored map (.nii.gz) as a ``nibabel.Nifti1Image`` on the 1 mm template grid: a
+    statistic is stored on the study grid it was fitted on and resampled here as the analysis
+    resamples it (``study.on_template``: the same voxels as the analysis's 1 mm map)."""
     import nibabel as nib
 
-    return nib.Nifti1Image.from_bytes(gzip.decompress(blob))
+    img = nib.Nifti1Image.from_bytes(gzip.decompress(blob))
+    return _study().on_template(img)
+
+
+def gzip_bytes(data: bytes) -> bytes:
+    """gzip with ISA-L's deflate at level 1: a 35 MB 1 mm map in ~0.1 s where zlib's level 1
+    takes ~0.75 s, at the same size (measured 6.80 vs 6.85 MB); any gzip reader reads it."""
+    from isal import igzip
+
+    return igzip.compress(data, compresslevel=1, mtime=0)
 
 
 def nifti_bytes(img) -> bytes:
-    """The image as .nii.gz bytes (gzip level 1: a map is small, speed matters more)."""
-    return gzip.compress(img.to_bytes(), compresslevel=1, mtime=0)
+    """The image as .nii.gz bytes (:func:`gzip_bytes`)."""
+    return gzip_bytes(img.to_bytes())
 
 
 # ---------------------------------------------------------------- the study's inputs
@@ -147,11 +158,12 @@ def analyse(store: Store, run_id: str):
     return _study().analyse(inputs.trials, contrasts=inputs.contrasts, **inputs.settings)
 
 
-def subject_bold(store: Store, run_id: str):
+def subject_bold(store: Store, run_id: str, first_scans=None):
     """Each subject's 4-D BOLD, events and design matrix, one at a time
-    (``study.subject_bold``: the scans the analysis fitted)."""
+    (``study.subject_bold``: the scans the analysis fitted); ``first_scans``: the first
+    subject's, from an analysis in memory (not simulated again)."""
     inputs = study_inputs(store, run_id)
-    return _study().subject_bold(inputs.trials, **inputs.settings)
+    return _study().subject_bold(inputs.trials, first_scans=first_scans, **inputs.settings)
 
 
 def simulate_scans(store: Store, run_id: str) -> Scans:
@@ -164,7 +176,8 @@ def simulate_scans(store: Store, run_id: str) -> Scans:
 
 class StoredMaps:
     """An analysis's 1 mm maps by name, kept compressed in the store (``map:<name>`` artifacts,
-    ~1-4 MB each instead of ~35 MB of float32) and decoded on use; ``decoded`` keeps the last few."""
+    ~0.2-0.6 MB each instead of ~35 MB of float32) and decoded on use; ``decoded`` keeps the last
+    few."""
 
     def __init__(self, store: Store, run_id: str, names: list[str], decoded: LRU) -> None:
         self.store, self.run_id, self.names = store, run_id, list(names)
@@ -222,10 +235,12 @@ class Analysis:
 
 
 def keep(store: Store, run_id: str, res, decoded: LRU) -> Analysis:
-    """Move a fresh study's 1 mm maps into the store, compressed, and keep the rest: two cached
-    analyses of a 6-condition protocol would otherwise hold ~700 MB of volumes."""
-    for name, img in res.maps.items():
-        store.put_artifact(run_id, f"map:{name}", "application/gzip", nifti_bytes(img))
+    """Move a fresh study's maps into the store, compressed, and keep the rest: two cached
+    analyses of a 6-condition protocol would otherwise hold ~700 MB of volumes. A statistic is
+    stored on the study grid it was fitted on (``res.stored_image``: ~0.2 MB where its 1 mm
+    resampling takes ~7 MB compressed), an activation map as painted (1 mm)."""
+    for name in res.maps:
+        store.put_artifact(run_id, f"map:{name}", "application/gzip", nifti_bytes(res.stored_image(name)))
     return Analysis(frame_times_s=floats(res.frame_times_s), bold={k: floats(v) for k, v in res.bold.items()},
                     events=res.events.to_dict(orient="records"), area_stats=res.area_stats or {},
                     clusters=res.clusters or {}, trial_onsets_s=floats(res.trial_onsets_s),

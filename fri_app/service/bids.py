@@ -192,7 +192,9 @@ def statmap_sidecar(name: str, thresholds: dict, settings: dict) -> dict:
     noise model the scans were simulated and fitted with."""
     kind, _, what = name.partition(":")
     out: dict = {"Space": RAW_SPACE, "Resolution": "1 mm, the MNI152 2009a template grid"}
-    if kind in ("t", "z"):
+    if kind in ("t", "z"):  # written on the grid it was fitted on (the BOLD's, before its crop)
+        voxel = settings.get("voxel_mm") or 3
+        out["Resolution"] = f"{voxel} mm, the study grid the BOLD was simulated and fitted on"
         th = thresholds.get(what) or {}
         out.update({"Contrast": what, "Statistic": kind, "DegreesOfFreedom": th.get("dof"),
                     "Level": th.get("level"),

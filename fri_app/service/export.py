@@ -9,7 +9,6 @@ group maps; map and contrast names become file names by the one rule of
 from __future__ import annotations
 
 import csv
-import gzip
 import io
 import json
 import zipfile
@@ -17,7 +16,7 @@ import zipfile
 from fri_app.common.errors import NotFound
 from fri_app.common.jsonable import to_jsonable
 from fri_app.service import bids
-from fri_app.service.analysis import release_memory, stored_analysis, study_trials, subject_bold
+from fri_app.service.analysis import gzip_bytes, release_memory, stored_analysis, study_trials, subject_bold
 from fri_app.service.curves import curves_csv, curves_png, response_curves
 from fri_app.service.findings import (
     counts_line,
@@ -61,7 +60,9 @@ def export_files(store: Store, maps: Maps, slices: Slices, run_id: str) -> dict[
     summary = summarise(run, rows, data)
     files[f"{DERIVATIVES}/summary.json"] = _json(to_jsonable(summary))
     if data is not None:
-        files.update(_raw_files(store, run, rows, task, data))
+        analysis = maps.analyses.peek(run_id)  # in memory: its first subject's scans are written as they are
+        first = getattr(analysis.scans, "first_scans", None) if analysis is not None else None
+        files.update(_raw_files(store, run, rows, task, data, first))
         # virtual subjects: their senses and trial seeds beside the imaging parameters
         files.update(participants_files(run["protocol"], run["seed"]))
         files.update(_analysis_files(store, maps, slices, run_id, task, data))
@@ -74,16 +75,18 @@ def _json(obj) -> bytes:
     return json.dumps(to_jsonable(obj), indent=2, allow_nan=False).encode()
 
 
-def _raw_files(store: Store, run: dict, rows: list[dict], task: str, data: dict) -> dict[str, bytes]:
-    """Each subject's 4-D BOLD, events and (in the derivatives) design matrix; the participants."""
+def _raw_files(store: Store, run: dict, rows: list[dict], task: str, data: dict,
+               first_scans=None) -> dict[str, bytes]:
+    """Each subject's 4-D BOLD, events and (in the derivatives) design matrix; the participants.
+    ``first_scans``: the first subject's scans from the analysis in memory (else simulated)."""
     files: dict[str, bytes] = {}
     trials = study_trials(store, run["id"])
     by_index = {r["idx"]: r for r in rows}
     subjects, n_scans = [], 0
-    for sb in subject_bold(store, run["id"]):
+    for sb in subject_bold(store, run["id"], first_scans):
         sub = f"sub-{sb.number:02d}"
         stem = f"{sub}/func/{sub}_task-{task}"
-        files[f"{stem}_bold.nii.gz"] = gzip.compress(sb.image.to_bytes(), compresslevel=1, mtime=0)
+        files[f"{stem}_bold.nii.gz"] = gzip_bytes(sb.image.to_bytes())
         files[f"{stem}_events.tsv"] = bids.trial_events(sb, by_index, trials).encode()
         files[f"{DERIVATIVES}/{stem}_design.tsv"] = bids.design_tsv(sb.design_matrix).encode()
         if not subjects:  # every subject's scans cover the same voxels: the analysis's mask

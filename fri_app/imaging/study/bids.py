@@ -59,9 +59,17 @@ def _design(sim: Simulation, events: pd.DataFrame) -> pd.DataFrame:
     return glm.design_matrix(sim.frame_times_s, events, hrf=model_hrf(sim.design))
 
 
+def _first(first_scans, sim: Simulation) -> np.ndarray | None:
+    """The first subject's scans as given, if they fit its simulation (scans x mask voxels)."""
+    if first_scans is None:
+        return None
+    Y = np.asarray(first_scans)
+    return Y if Y.shape == (sim.frame_times_s.size, int(sim.mask.sum())) else None
+
+
 @fill_doc
 def subject_bold(trials, design: dict | None = None, seed: int = 0, snr: float | None = None,
-                 library=None, subjects=None) -> Iterator[SubjectBold]:
+                 library=None, subjects=None, first_scans=None) -> Iterator[SubjectBold]:
     """Every subject's scans, one at a time (a subject's 4-D image is tens of MB).
 
     Parameters
@@ -72,10 +80,14 @@ def subject_bold(trials, design: dict | None = None, seed: int = 0, snr: float |
     %(snr)s
     %(library)s
     %(subjects)s
+    first_scans : the first subject's scans from the analysis (``StudyResult.first_scans``), to
+        write instead of simulating them again (the same scans: the same run and stream).
     """
     if group.has_subjects(trials):
         for n, sr in enumerate(group.subject_runs(trials, design, seed, snr, library, subjects)):
-            Y = subject_scans(sr.sim, sr.subject.index, seed)
+            Y = _first(first_scans, sr.sim) if n == 0 else None
+            if Y is None:
+                Y = subject_scans(sr.sim, sr.subject.index, seed)
             yield SubjectBold(n + 1, bold_image(Y, sr.sim), sr.sim.frame_times_s, sr.run.events,
                               _design(sr.sim, sr.run.events), list(sr.positions),
                               [float(x) for x in sr.run.trial_onsets_s], sr.subject, sr.sim.design)
@@ -85,6 +97,8 @@ def subject_bold(trials, design: dict | None = None, seed: int = 0, snr: float |
     X = _design(sim, run.events)
     positions = list(range(len(trials)))
     for s in range(sim.design["subjects"]):
-        Y = subject_scans(sim, s, seed)
+        Y = _first(first_scans, sim) if s == 0 else None
+        if Y is None:
+            Y = subject_scans(sim, s, seed)
         yield SubjectBold(s + 1, bold_image(Y, sim), sim.frame_times_s, run.events, X, positions,
                           [float(x) for x in run.trial_onsets_s], None, sim.design)

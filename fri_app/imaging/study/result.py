@@ -33,6 +33,23 @@ class StudyResult:
     subject_effects: dict[str, dict[str, list[float]]] = field(default_factory=dict)
     subjects: list = field(default_factory=list)  # the virtual subjects (ImagingSubject), if any
 
+    @property
+    def first_scans(self) -> np.ndarray:
+        """The first subject's scans (scans x mask voxels): what ``bold_at`` shows and what its
+        BIDS BOLD holds (``subject_bold(..., first_scans=)`` takes them instead of simulating)."""
+        return self._Y
+
+    def stored_image(self, name: str):
+        """The map as a run keeps and exports it: a statistic on the study grid it was fitted on
+        (its 1 mm map, ``maps[name]``, is that grid resampled trilinearly, made again from it when
+        drawn: :func:`on_template`), an activation map as painted at 1 mm."""
+        if name not in self.coarse_maps:
+            return self.maps[name]
+        img = template.make_image(self.coarse_maps[name], self._grid.affine)
+        code, params, label = self.maps[name].header.get_intent()
+        img.header.set_intent(code, params, name=label)
+        return img
+
     def bold_at(self, t_s: float):
         """The simulated scan nearest ``t_s`` as % change from each voxel's mean (coarse grid)."""
         return scan_image(self._Y, self._grid, self._mask, self.frame_times_s, t_s)
@@ -49,3 +66,16 @@ class StudyResult:
             out["participants"] = [s.to_row() for s in self.subjects]
             out["subject_effects"] = self.subject_effects
         return out
+
+
+def on_template(img):
+    """A map on the 1 mm template grid: as it is when it is there, else resampled as the
+    analysis resamples its statistics (``template.to_template_grid``, trilinear), with its
+    intent (statistic and dof) kept: a stored statistic gives back the analysis's 1 mm map."""
+    tpl = template.load_template()
+    if img.shape == tpl.shape and np.allclose(img.affine, tpl.affine):
+        return img
+    fine = template.make_image(template.to_template_grid(np.asarray(img.dataobj), img.affine), tpl.affine)
+    code, params, label = img.header.get_intent()
+    fine.header.set_intent(code, params, name=label)
+    return fine
