@@ -300,6 +300,16 @@ def subject_area_effects(fits: Fits, contrasts, placed) -> dict[str, dict[str, l
             for expr in contrasts}
 
 
+def one_blas_thread():
+    """A context in which BLAS runs on one thread. The study's products are thin (scans x ~50 000
+    voxels x a few areas or regressors: ~10 ms on one core), and OpenBLAS's two threads wait on
+    each other when the cores are busy (trial workers, another run): measured 1.8-3.7 s for one
+    80 x 53 608 x 21 product on a loaded 2-core machine, 7-15 ms on one thread."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 @fill_doc
 def analyse(trials, design: dict | None = None, contrasts=(), seed: int = 0,
             snr: float | None = None, subjects=None, **kwargs) -> StudyResult:
@@ -331,9 +341,10 @@ def analyse(trials, design: dict | None = None, contrasts=(), seed: int = 0,
     """
     from fri_app.imaging.study import group
 
-    if group.has_subjects(trials):
-        return group.analyse_subjects(trials, design, list(contrasts), seed, snr, subjects, **kwargs)
-    if subjects is not None:
-        raise UserError("subjects were given but no trial carries a \"subject\" index")
-    run = build_run(trials, design, seed)
-    return simulate_and_fit(run, list(contrasts), design, seed, snr, **kwargs)
+    with one_blas_thread():
+        if group.has_subjects(trials):
+            return group.analyse_subjects(trials, design, list(contrasts), seed, snr, subjects, **kwargs)
+        if subjects is not None:
+            raise UserError("subjects were given but no trial carries a \"subject\" index")
+        run = build_run(trials, design, seed)
+        return simulate_and_fit(run, list(contrasts), design, seed, snr, **kwargs)
