@@ -53,13 +53,17 @@ def floats(values) -> list[float]:
 
 
 def decode_nifti(blob: bytes):
-    """A stored map (.nii.gz) as a ``nibabel.Nifti1Image`` on the 1 mm template grid: a
-    statistic is stored on the study grid it was fitted on and resampled here as the analysis
-    resamples it (``study.on_template``: the same voxels as the analysis's 1 mm map)."""
+    """A .nii.gz as a ``nibabel.Nifti1Image``."""
     import nibabel as nib
 
-    img = nib.Nifti1Image.from_bytes(gzip.decompress(blob))
-    return _study().on_template(img)
+    return nib.Nifti1Image.from_bytes(gzip.decompress(blob))
+
+
+def decode_map(blob: bytes):
+    """A stored map (``map:<name>``) on the 1 mm template grid: a statistic is stored on the
+    study grid it was fitted on and resampled here as the analysis resamples it
+    (``study.on_template``: the same voxels as the analysis's 1 mm map)."""
+    return _study().on_template(decode_nifti(blob))
 
 
 def gzip_bytes(data: bytes) -> bytes:
@@ -204,7 +208,7 @@ class StoredMaps:
         art = self.store.get_artifact(self.run_id, f"map:{name}")
         if art is None:
             raise NotFound(f"map {name!r} of run {self.run_id} is not stored")
-        return decode_nifti(art[1])
+        return decode_map(art[1])
 
 
 @dataclasses.dataclass
@@ -241,12 +245,29 @@ def keep(store: Store, run_id: str, res, decoded: LRU) -> Analysis:
     resampling takes ~7 MB compressed), an activation map as painted (1 mm)."""
     for name in res.maps:
         store.put_artifact(run_id, f"map:{name}", "application/gzip", nifti_bytes(res.stored_image(name)))
+    for expr, img in res.subject_effect_images().items():  # what a comparison of runs tests
+        store.put_artifact(run_id, f"effects:{expr}", "application/gzip", nifti_bytes(img))
     return Analysis(frame_times_s=floats(res.frame_times_s), bold={k: floats(v) for k, v in res.bold.items()},
                     events=res.events.to_dict(orient="records"), area_stats=res.area_stats or {},
                     clusters=res.clusters or {}, trial_onsets_s=floats(res.trial_onsets_s),
                     maps=StoredMaps(store, run_id, sorted(res.maps), decoded),
                     scans=dataclasses.replace(res, maps={}), thresholds=res.thresholds or {},
                     settings=res.settings or {})
+
+
+def subject_effects(store: Store, run_id: str, contrast: str):
+    """The run's subjects' first-level effects of ``contrast`` (``effects:<contrast>``, a 4-D
+    image on the coarse grid); NotFound when the run has none (one subject, or not analysed)."""
+    art = store.get_artifact(run_id, f"effects:{contrast}")
+    if art is None:
+        run = store.get_run(run_id)
+        contrasts = run["protocol"].get("contrasts") or []
+        if contrast not in contrasts:
+            raise NotFound(f"run {run_id} has no contrast {contrast!r}; its contrasts: "
+                           f"{', '.join(contrasts) or 'none'}")
+        raise NotFound(f"run {run_id} keeps no subject effects of {contrast!r} (status "
+                       f"{run['status']}; a run of one subject, or not analysed yet)")
+    return decode_nifti(art[1])
 
 
 def stored_analysis(store: Store, run_id: str) -> dict:
