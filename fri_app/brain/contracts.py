@@ -39,8 +39,8 @@ _OPEN = {"extra": "allow"}
 EventName = Literal["vision_done", "plan_chosen", "perturbed", "movement_onset", "contact", "correction",
                     "correction_lost", "lift", "remembered", "done"]
 Failure = Literal["out-of-reach", "cannot-see", "no-feasible-grasp", "not-planned", "not-executed", "missed",
-                  "slipped", "motor-error", "unstable-simulation"]
-Grip = Literal["precision", "tripod", "power"]
+                  "slipped", "pushed", "motor-error", "unstable-simulation"]
+Grip = Literal["precision", "tripod", "power", "none (touch)"]
 
 
 class ContractError(ValueError):
@@ -108,6 +108,14 @@ class Touch(TypedDict):
 
 
 @with_config(_CLOSED)
+class Reached(TypedDict):
+    """A touch task's end: whether the hand felt the object, and how far the touch moved it."""
+
+    touched: bool
+    object_moved_mm: float
+
+
+@with_config(_CLOSED)
 class Outcome(TypedDict):
     """How the trial ended. ``success`` is None for ``view`` and plan-only trials."""
 
@@ -119,6 +127,7 @@ class Outcome(TypedDict):
     looked_only: NotRequired[bool]
     planned_only: NotRequired[bool]
     touch: NotRequired[Touch]
+    reached: NotRequired[Reached]
     final_extensions_mm: NotRequired[dict[str, float]]
 
 
@@ -174,6 +183,7 @@ class Plan(TypedDict):
     size_repaired: bool
     fallback: str | None
     shape_detail: bool
+    touch_only: NotRequired[bool]
     estimate: PlanEstimate
     work: float
     program: NotRequired[Program]

@@ -194,3 +194,26 @@ def test_out_of_reach_object_is_refused_by_the_inhibition_rule():
     assert "inhibited by lip" in r["outcome"]["detail"] and "mm from the shoulder" in r["outcome"]["detail"]
     assert r["recruitment"]["aip"]["inhibited_by"] == ["lip"]
     assert r["plan"] is None and r["activations"]["M1_L"]["peak"] == 0.0  # nothing moved toward it
+
+
+TOUCH = [
+    dict(object="box:60x60x120", distance_mm=600, slant_deg=30, view_deg=30),
+    dict(object="cylinder:50x120", distance_mm=650, slant_deg=20, view_deg=30),
+    dict(object="box:40x80x100", distance_mm=550, slant_deg=45, view_deg=30),
+    dict(object="cylinder:40x100", distance_mm=700, slant_deg=60, view_deg=30),
+]
+
+
+def test_touch_trials_reach_and_touch_without_a_grip_three_of_four():
+    """The touch task: the palm reaches the object and feels it, the hand never closes, nothing is
+    lifted. One miss in four is allowed (a machine whose vision places the object a little off)."""
+    trials = _batch([dict(kw, task="touch", seed=1) for kw in TOUCH])
+    for r in trials:
+        check_result_shape(r)
+        assert r["plan"]["grip"] == "none (touch)" and r["plan"]["touch_only"] is True
+        assert not any(e["event"] == "lift" for e in r["events"])
+        assert abs(r["outcome"]["lifted_mm"]) < 5.0
+    touched = [r for r in trials if r["outcome"]["success"]]
+    assert len(touched) >= 3, [(r["truth"]["spec"], r["outcome"]) for r in trials]
+    for r in touched:
+        assert r["outcome"]["reached"]["touched"] and r["outcome"]["reached"]["object_moved_mm"] < 20.0

@@ -32,9 +32,15 @@ def test_every_shipped_expectation_points_into_the_registry_and_only_tested_ones
 
 
 def test_the_issues_corrections_are_in():
-    # Cavina-Pratesi 2007 is retired (unverified; grasp vs reach), its claim waits for a reach task
+    # Cavina-Pratesi 2007 is retired (unverified); grasp > reach is tested with the touch task, from
+    # Culham 2003 and Cavina-Pratesi 2010, and LOC's grasp = reach is marked structural
     assert registry.get("cavina-pratesi-2007-grasp-vs-size")["status"].startswith("retired: ")
-    assert registry.get("culham-2003-grasp-vs-reach")["status"].startswith("needs a reach-only task")
+    gvv = {(f["id"], f["contrast"], f["area"]) for f in protocol.load("grasp-vs-view")["expected"]}
+    assert {("culham-2003-grasp-vs-reach", "grasp - touch", "AIP"),
+            ("cavina-pratesi-2010-transport-vs-grip", "grasp - touch", "PMv_L"),
+            ("culham-2003-loc-grasp-eq-reach", "grasp - touch", "LOC")} <= gvv
+    assert registry.get("culham-2003-loc-grasp-eq-reach")["kind"] == "structural"
+    assert "touch" in [c["task"] for c in protocol.load("grasp-vs-view")["conditions"]]
     # Gordon 1993 is a behavioural force study: no LOC expectation cites it
     for name in protocol.shipped_names():
         for f in protocol.load(name)["expected"]:

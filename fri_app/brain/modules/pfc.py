@@ -16,13 +16,19 @@ from fri_app.brain.populations import activity, log_gaussian, log_spaced, sigmoi
 from fri_app.common.errors import UserError
 
 # The task vocabulary of the protocols: each task is a set of demands. "view" holds no grasp goal:
-# the robot only looks: AIP's visuomotor units build no candidate (§7.3.1).
+# the robot only looks: AIP's visuomotor units build no candidate (§7.3.1). A goal without
+# ``grip`` grips (``grip`` False: touch only).
 TASKS: Mapping[str, Mapping[str, Any] | None] = {
     # Precision grip: pad opposition of thumb against fingers, contact points chosen from the
     # object's shape (SOS/AOS), fingertips only, then stably lift.
     "precision": {"opposition": "pad", "shape_detail": True, "palm_contact": False, "lift_mm": 60.0, "hold_s": 0.3},
     # Power grip: the whole hand around the object's centre, palm contact (§6.2.3), then lift.
     "power": {"opposition": "palm", "shape_detail": False, "palm_contact": True, "lift_mm": 60.0, "hold_s": 0.3},
+    # Reach and touch: the hand goes to the object and touches it with the palm side, no grip, no
+    # lift (the transport component alone; Culham et al. 2003's reach, Cavina-Pratesi et al.
+    # 2010's touch). Its demand differs from a power grasp's in the grip: none.
+    "touch": {"opposition": "palm", "shape_detail": False, "palm_contact": True, "grip": False,
+              "lift_mm": None, "hold_s": 0.3},
     "view": None,
 }
 

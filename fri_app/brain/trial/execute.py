@@ -1,6 +1,7 @@
 """Execution: PMv programs the chosen grasp, M1 reaches and closes the hand, the cerebellum
 compares what touch says with what it predicted and its corrections go back through AIP to PMv
-(at most ``MAX_CORRECTIONS``), then the hand grips firmly, lifts and holds (§6.2.4, Fig. 6.19)."""
+(at most ``MAX_CORRECTIONS``), then the hand grips firmly, lifts and holds (§6.2.4, Fig. 6.19).
+A touch task's program stops at the approach: the hand touches, stays and draws back."""
 from __future__ import annotations
 
 import math
@@ -17,6 +18,9 @@ MAX_CORRECTIONS = 6
 MAX_PALM_READVANCES = 2  # a power grip's palm re-approaches with the fingers closed, at most
 LIFT_SUCCESS_FRACTION = 0.5  # lifted at least half the commanded lift height, and still held
 FINGERS = ("e1", "e2", "e3")
+TOUCH_HOLD_S = 0.3            # a touch stays this long before the hand draws back
+TOUCH_RETREAT_MM = 80.0
+TOUCH_DISPLACED_MAX_MM = 20.0  # a touch that pushed the object farther failed
 
 
 def perturb(trial: Trial) -> None:
@@ -44,9 +48,42 @@ def execute_plan(trial: Trial) -> None:
     trial.think(THINK_S_PER_WORK * 10.0 * pmv_level)  # PMv programs the movement
     trial.phase = "reach"
     trial.event("movement_onset")
+    if trial.plan.get("touch_only"):
+        _reach_and_touch(trial, program)
+        return
     closure = _reach_and_close(trial, program)
     program, closure = _correct(trial, program, closure)
     _grip_and_lift(trial, program, closure)
+
+
+def _reach_and_touch(trial: Trial, program: Mapping[str, Any]) -> None:
+    """Reach and touch (the transport component without the grip): M1 runs the program up to the
+    approach, which stops at the first touch SI feels; the hand stays a moment and draws back.
+    Success: the hand touched the object and left it within ``TOUCH_DISPLACED_MAX_MM``."""
+    start = np.asarray(trial.sim.truth.object_pose()["position_mm"], float)
+    # no press: a touch stops where the palm first feels the object
+    reach_steps = [{k: v for k, v in s.items() if k != "press_mm"} for s in program["steps"] if s["op"] != "close"]
+    reports = trial.m1.execute(trial.motor, reach_steps, feel=trial.feel)
+    touched = any(r.get("stopped_by_touch") for r in reports if r["op"] == "approach") or trial.feel()
+    if touched and not trial.contact_seen:
+        trial.contact_seen = True
+        trial.event("contact", source="touch")
+    approach = next(s for s in reversed(reach_steps) if s["op"] == "approach")
+
+    def where() -> Any:
+        return trial.sensors.proprioception()["hand"]["position_mm"]
+    trial.m1.execute(trial.motor, [{"op": "hold", "s": TOUCH_HOLD_S},
+                                   {"op": "retreat", "rotation": approach["rotation"], "mm": TOUCH_RETREAT_MM,
+                                    "speed_mm_s": approach["speed_mm_s"]}], where=where)
+    moved = float(np.linalg.norm((np.asarray(trial.sim.truth.object_pose()["position_mm"], float) - start)[:2]))
+    trial.outcome["reached"] = {"touched": bool(touched), "object_moved_mm": round(moved, 2)}
+    if not touched:
+        trial.outcome.update(success=False, failure="missed", detail="the hand reached the object's place "
+                             "and felt nothing")
+    elif moved > TOUCH_DISPLACED_MAX_MM:
+        trial.outcome.update(success=False, failure="pushed", detail=f"the touch moved the object {moved:.0f} mm")
+    else:
+        trial.outcome.update(success=True, failure=None)
 
 
 def _program(trial: Trial, gp: Gathered) -> tuple[dict[str, Any], float]:

@@ -8,7 +8,7 @@ from typing import Any
 
 from fri_app.common.errors import UserError
 
-TASKS = ("precision", "power", "view")
+TASKS = ("precision", "power", "touch", "view")
 
 
 @dataclass
@@ -19,7 +19,7 @@ class TrialInputs:
     distance_mm: float = 600.0
     slant_deg: float = 30.0
     view_deg: float = 30.0
-    task: str = "precision"  # precision | power | view (look only)
+    task: str = "precision"  # precision | power | touch (reach and touch, no grip) | view (look only)
     connectome: Any = None  # name of a shipped one, a path, or a dict
     lesion: Any = None  # name, path or dict
     noise_deg: float = 0.0  # Gaussian noise on the retinal angles (the visual data flow)

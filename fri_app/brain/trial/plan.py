@@ -315,7 +315,7 @@ def _plan_record(trial: Trial, goal: Mapping[str, Any], est: Mapping[str, Any], 
                  chosen: dict[str, Any], work: Any, shape_detail: bool) -> dict[str, Any]:
     """The plan as the result keeps it (docs/motor.md)."""
     return {
-        "grip": GRIP_NAMES[chosen["grip"]],
+        "grip": "none (touch)" if goal.get("grip") is False else GRIP_NAMES[chosen["grip"]],
         "approach": chosen["approach"],
         "spread_rad": chosen["spread_rad"],
         "dominance": out["dominance"],
@@ -326,6 +326,7 @@ def _plan_record(trial: Trial, goal: Mapping[str, Any], est: Mapping[str, Any], 
         "style": out["style"],
         "size_repaired": out["size_repaired"],
         "fallback": goal.get("fallback"),
+        "touch_only": goal.get("grip") is False,  # reach and touch: no grip, no lift
         "shape_detail": bool(goal.get("shape_detail")) and shape_detail,
         "estimate": {k: est[k] for k in ("kind", "position_mm", "yaw_deg", "cip_position_mm", "located_by",
                                          "size_rescaled_by") if k in est}

@@ -35,8 +35,8 @@ def register(sub) -> None:
                           "fri trial --object box:60x60x120 --perturb -15,0 --out trial1",
                           "fri trial --object box:60x60x120 --lesion optic-ataxia"])
     add_placement_args(p)
-    p.add_argument("--task", default="precision", choices=("precision", "power", "view"),
-                   help="what the robot is asked to do (view: look only)")
+    p.add_argument("--task", default="precision", choices=("precision", "power", "touch", "view"),
+                   help="what the robot is asked to do (touch: reach and touch, no grip; view: look only)")
     p.add_argument("--connectome", default=None, help="a shipped connectome name or a JSON file")
     p.add_argument("--lesion", default=None, help="a shipped lesion name or a JSON file")
     p.add_argument("--noise", type=float, default=0.0, help="Gaussian noise on the retinal angles, deg")
