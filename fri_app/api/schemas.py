@@ -131,6 +131,8 @@ class ProtocolValidation(BaseModel):
     error: Optional[str] = None
     n_trials: Optional[int] = None
     protocol: Optional[Protocol] = Field(None, description="the normalised protocol")
+    warnings: list[str] = Field([], description="what the design costs the analysis (e.g. a block cycle "
+                                                "longer than the high-pass period), said before anything runs")
 
 
 class ProtocolSummary(BaseModel):

@@ -129,13 +129,45 @@ def create(store, body: Any) -> dict:
     return proto
 
 
+# With trial_slot_s "auto" every trial's slot is the study's longest trial; grasping trials last
+# 5-7 s of simulated time and the longest of a study ~8.5 s (grasp-vs-view's slot: 8.65 s): what a
+# block is estimated with before the trials have run.
+TYPICAL_SLOT_S = 8.5
+
+
+def design_warnings(proto: dict, trials_per_condition: int | None = None) -> list[str]:
+    """What the design will cost the analysis, said before anything runs: a block design whose
+    cycle (every condition's block once, with its rest) is longer than the GLM's high-pass period
+    puts the conditions' differences into the drift model, where they are filtered out."""
+    from fri_app.imaging.glm import HIGH_PASS_HZ
+
+    d = proto["design"]
+    if d.get("kind", "block") != "block" or len(proto["conditions"]) < 2:
+        return []
+    tpc = int(trials_per_condition or proto["trials_per_condition"])
+    per_block = min(int(d.get("trials_per_block", 4)), tpc)
+    slot = d.get("trial_slot_s", "auto")
+    slot_s = TYPICAL_SLOT_S if slot in ("auto", None) else float(slot)
+    cycle_s = len(proto["conditions"]) * (per_block * slot_s + float(d.get("rest_s", 12.0)))
+    period_s = 1.0 / HIGH_PASS_HZ
+    if cycle_s <= period_s:
+        return []
+    rest_s = float(d.get("rest_s", 12.0))
+    fits = max(1, int((period_s / len(proto["conditions"]) - rest_s) // slot_s))
+    return [f"design: one cycle of the blocks ({len(proto['conditions'])} conditions x {per_block} trials of "
+            f"~{slot_s:g} s, each block with {rest_s:g} s of rest) lasts ~{cycle_s:.0f} s, longer than "
+            f"the high-pass filter's {period_s:.0f} s: the conditions' differences are filtered out with the drifts; "
+            f"use trials_per_block {fits} or fewer"]
+
+
 def check(body: Any) -> dict:
-    """A protocol checked without storing it: ``{valid, error, n_trials, protocol}``."""
+    """A protocol checked without storing it: ``{valid, error, n_trials, protocol, warnings}``."""
     try:
         proto = validate(body)
     except UserError as exc:
-        return {"valid": False, "error": str(exc), "n_trials": None, "protocol": None}
-    return {"valid": True, "error": None, "n_trials": n_trials(proto), "protocol": proto}
+        return {"valid": False, "error": str(exc), "n_trials": None, "protocol": None, "warnings": []}
+    return {"valid": True, "error": None, "n_trials": n_trials(proto), "protocol": proto,
+            "warnings": design_warnings(proto)}
 
 
 def validate(obj: Any) -> dict:

@@ -77,7 +77,11 @@ def test_posted_protocol_create_and_validate(client):
     p = client.get("/api/protocols/quick").json()
     p["name"] = "my-quick"
     ok = client.post("/api/protocols/validate", json=p).json()
-    assert ok["valid"] and ok["n_trials"] == 2
+    assert ok["valid"] and ok["n_trials"] == 2 and ok["warnings"] == []
+    slow = {**p, "conditions": [dict(p["conditions"][0], name=f"c{i}") for i in range(12)], "contrasts": [],
+            "expected": [], "smoke_test": False}
+    warned = client.post("/api/protocols/validate", json=slow).json()
+    assert warned["valid"] and "high-pass" in warned["warnings"][0]
     assert client.post("/api/protocols", json=p).status_code == 201
     assert client.post("/api/protocols", json=p).status_code == 409
     assert client.get("/api/protocols/my-quick").json()["name"] == "my-quick"

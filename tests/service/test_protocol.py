@@ -159,3 +159,25 @@ def test_bad_subject_fields_are_refused(mutate, words):
     with pytest.raises(UserError) as err:
         protocol.validate(p)
     assert words in str(err.value)
+
+
+def test_a_block_cycle_longer_than_the_high_pass_period_is_warned_before_anything_runs():
+    """Three conditions in blocks of 4 trials of ~8.5 s with 12 s of rest repeat every ~140 s,
+    beyond the GLM's 128 s high-pass: their differences would be filtered out with the drifts."""
+    p = protocol.load("grasp-vs-view")
+    p["design"]["trials_per_block"] = 4
+    out = protocol.check(p)
+    assert out["valid"] and len(out["warnings"]) == 1
+    assert "longer than the high-pass filter's 128 s" in out["warnings"][0]
+    assert "use trials_per_block 3 or fewer" in out["warnings"][0]
+    p["design"]["trials_per_block"] = 3
+    assert protocol.check(p)["warnings"] == []
+    # fewer trials per condition than a block holds: the block is what the trials make
+    assert protocol.design_warnings(dict(p, design=dict(p["design"], trials_per_block=8)), 2) == []
+    event = dict(p, design=dict(p["design"], kind="event"))
+    assert protocol.design_warnings(event) == []
+
+
+def test_no_shipped_protocol_filters_its_own_contrasts_out():
+    for name in protocol.shipped_names():
+        assert protocol.check(protocol.load(name))["warnings"] == [], name

@@ -38,12 +38,18 @@ def register(sub) -> None:
 
 
 def _run(args) -> int:
+    import sys
+
     from fri_app.cli.main import emit_json
+    from fri_app.service import protocol as protocol_mod
     from fri_app.service.findings import format_statistic
     from fri_app.service.runs import run_protocol
     from fri_app.service.settings import load_settings
 
     settings = load_settings(workers=args.workers, dask=args.dask)
+    for line in protocol_mod.design_warnings(protocol_mod.validate(protocol_mod.load(args.protocol)),
+                                             args.trials_per_condition):
+        print(f"fri run: warning: {line}", file=sys.stderr)
     summary = run_protocol(args.protocol, args.out, settings, seed=args.seed,
                            trials_per_condition=args.trials_per_condition, progress=True,
                            trial_fn=getattr(args, "trial_fn", None), name=args.name, note=args.note,

@@ -139,15 +139,16 @@ function designWarning(proto) {
   const box = $("design-warning");
   const trials = $("trials-input").value;
   const design = proto?.design ?? {};
-  if (!proto || trials === "" || design.kind === "event") { box.textContent = ""; return; }
+  const server = (editor.warnings ?? []).join(" ");  // the service's own design check
+  if (!proto || trials === "" || design.kind === "event") { box.textContent = proto ? server : ""; return; }
   const perBlock = Number(design.trials_per_block ?? 4);
   const blocks = (n) => Math.ceil(n / perBlock);
   const before = blocks(Number(proto.trials_per_condition ?? 1));
   const after = blocks(Number(trials));
-  box.textContent = after < before
+  box.textContent = (after < before
     ? `${trials} trials per condition make ${after} block${after === 1 ? "" : "s"} per condition instead of ${before} ` +
-      `(${perBlock} trials per block): fewer blocks, less power to find the contrasts.`
-    : "";
+      `(${perBlock} trials per block): fewer blocks, less power to find the contrasts. `
+    : "") + server;
 }
 
 function runLabel(r) {

@@ -94,6 +94,7 @@ export class Editor {
         const per = this.trialsOverride !== null ? ` (${this.trialsOverride} per condition, the protocol says ${own ?? "?"})` : "";
         this.show(true, `valid · ${res.n_trials} trials${per}`);
       } else this.show(false, res.error);
+      this.warnings = res.valid ? (res.warnings ?? []) : [];
       this.onValidated?.(res.valid ? { ...(res.protocol ?? proto), trials_per_condition: own } : null);
     } catch (err) {
       if (seq !== this.seq) return;
