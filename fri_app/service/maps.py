@@ -13,7 +13,7 @@ import re
 
 from fri_app.common.errors import NotFound, UserError
 from fri_app.common.lru import LRU
-from fri_app.service.analysis import Analyses, decode_nifti, floats, nifti_bytes, stored_analysis
+from fri_app.service.analysis import Analyses, decode_map, floats, nifti_bytes, stored_analysis
 from fri_app.service.store import Store
 
 MAP_NAME_RE = re.compile(r"^(activation:[A-Za-z][A-Za-z0-9_]{0,31}|bold|[tz]:[A-Za-z0-9_ .*+-]{1,200})$")
@@ -112,7 +112,7 @@ class Maps:
         if name not in data["maps"]:
             raise NotFound(f"no map {name!r} in this run; maps: {', '.join(data['maps'])}")
         art = self.store.get_artifact(run_id, f"map:{name}")
-        return None if art is None else decode_nifti(art[1])
+        return None if art is None else decode_map(art[1])
 
     def stored_names(self, run_id: str) -> list[str]:
         """The maps of the run's stored analysis that the store holds as ``map:<name>``."""

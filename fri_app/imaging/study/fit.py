@@ -71,8 +71,16 @@ def collect_fits(first_level, contrasts) -> Fits:
     return Fits(first, effects, Y_area_sum / n_averaged, Y_first, n_averaged)
 
 
+def area_weights(profiles: np.ndarray) -> np.ndarray:
+    """Each area's profile as weights summing to 1 (in the profiles' own precision), held as
+    float64: the scans are float64, and a float32 operand sends ``scans @ weights.T`` through
+    numpy's casting loop instead of BLAS (measured 1.4 s instead of ~10 ms for 80 scans x
+    53 608 voxels x 21 areas)."""
+    return (profiles / profiles.sum(axis=1, keepdims=True)).astype(np.float64)
+
+
 def _fit_subjects(sim: Simulation, seed: int, X, conditions, contrasts) -> Fits:
-    weights = sim.profiles / sim.profiles.sum(axis=1, keepdims=True)
+    weights = area_weights(sim.profiles)
 
     def first_level():
         for subject in range(sim.design["subjects"]):
@@ -298,6 +306,16 @@ def subject_area_effects(fits: Fits, contrasts, placed) -> dict[str, dict[str, l
             for expr in contrasts}
 
 
+def one_blas_thread():
+    """A context in which BLAS runs on one thread. The study's products are thin (scans x ~50 000
+    voxels x a few areas or regressors: ~10 ms on one core), and OpenBLAS's two threads wait on
+    each other when the cores are busy (trial workers, another run): measured 1.8-3.7 s for one
+    80 x 53 608 x 21 product on a loaded 2-core machine, 7-15 ms on one thread."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 @fill_doc
 def analyse(trials, design: dict | None = None, contrasts=(), seed: int = 0,
             snr: float | None = None, subjects=None, **kwargs) -> StudyResult:
@@ -329,9 +347,10 @@ def analyse(trials, design: dict | None = None, contrasts=(), seed: int = 0,
     """
     from fri_app.imaging.study import group
 
-    if group.has_subjects(trials):
-        return group.analyse_subjects(trials, design, list(contrasts), seed, snr, subjects, **kwargs)
-    if subjects is not None:
-        raise UserError("subjects were given but no trial carries a \"subject\" index")
-    run = build_run(trials, design, seed)
-    return simulate_and_fit(run, list(contrasts), design, seed, snr, **kwargs)
+    with one_blas_thread():
+        if group.has_subjects(trials):
+            return group.analyse_subjects(trials, design, list(contrasts), seed, snr, subjects, **kwargs)
+        if subjects is not None:
+            raise UserError("subjects were given but no trial carries a \"subject\" index")
+        run = build_run(trials, design, seed)
+        return simulate_and_fit(run, list(contrasts), design, seed, snr, **kwargs)
