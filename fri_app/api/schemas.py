@@ -58,6 +58,24 @@ class DaskExecutor(BaseModel):
     address: str
 
 
+class StoreIntegrity(BaseModel):
+    """What the store's write-ahead log held when the server claimed its data directory: frames a
+    crash left are replayed by SQLite (``recovered_wal``); frames a damaged WAL made it drop are
+    counted in ``commits_dropped`` (``fri_app.service.wal``)."""
+
+    recovered_wal: bool = Field(False, description="a crash left committed transactions in the WAL; SQLite "
+                                                   "replayed them")
+    wal_bytes: int = Field(0, description="the WAL's size at start (0: none, a clean stop)")
+    header_valid: bool = True
+    frames: int = Field(0, description="frames of the WAL's current generation")
+    frames_recovered: int = 0
+    commits_recovered: int = 0
+    frames_dropped: int = Field(0, description="frames after the last valid commit (a cut-short transaction, "
+                                               "or damage)")
+    commits_dropped: int = Field(0, description="committed transactions lost because the WAL is damaged")
+    detail: str = Field("", description="the start-up warning, in words (empty: a clean stop)")
+
+
 class Health(BaseModel):
     status: Literal["ok", "degraded"]
     problems: list[str] = Field(default_factory=list, description="why the status is degraded")
@@ -69,6 +87,8 @@ class Health(BaseModel):
     queue_length: int
     max_queue: int
     interrupted_at_start: list[str]
+    store_integrity: StoreIntegrity = Field(default_factory=StoreIntegrity,
+                                            description="what the store's WAL held at start")
 
 
 # ---------------------------------------------------------------- catalogue

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import logging
 import os
 import secrets
 import sqlite3
@@ -23,6 +24,10 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from fri_app.common.errors import Conflict, NotFound, UserError
+from fri_app.service.wal import WalReport, inspect_wal
+
+log = logging.getLogger("fri.store")
+DB_NAME = "fri.sqlite3"
 
 STATUSES = ("queued", "running", "done", "failed", "cancelled", "interrupted")
 FINISHED = ("done", "failed", "cancelled")
@@ -105,6 +110,8 @@ def store_error(exc: sqlite3.Error, path: Path) -> UserError:
 
 
 _LOCKS: dict[str, int] = {}  # data directory -> the open, flock-ed lock file of this process
+# data directory -> what its WAL held when this process claimed it (None: nothing a crash left)
+_WAL_AT_CLAIM: dict[str, WalReport | None] = {}
 
 
 def lock_data_dir(data_dir: Path | str) -> None:
@@ -126,9 +133,23 @@ def lock_data_dir(data_dir: Path | str) -> None:
     os.ftruncate(fd, 0)
     os.pwrite(fd, str(os.getpid()).encode(), 0)
     _LOCKS[key] = fd
+    # Read before any connection of ours opens the store: SQLite replays (or drops) the WAL on
+    # open, and with the lock held no other fri process has it open, so frames here are a crash's.
+    report = inspect_wal(data_dir / (DB_NAME + "-wal"))
+    _WAL_AT_CLAIM[key] = report
+    if report is not None:
+        log.warning("fri: the store %s was not closed cleanly; its write-ahead log: %s",
+                    data_dir / DB_NAME, report["detail"])
+
+
+def wal_at_claim(data_dir: Path | str) -> WalReport | None:
+    """What the store's WAL held when this process claimed ``data_dir`` (:func:`lock_data_dir`):
+    None when it held nothing (a clean stop) or the directory is not claimed."""
+    return _WAL_AT_CLAIM.get(str(Path(data_dir).resolve()))
 
 
 def unlock_data_dir(data_dir: Path | str) -> None:
+    _WAL_AT_CLAIM.pop(str(Path(data_dir).resolve()), None)
     fd = _LOCKS.pop(str(Path(data_dir).resolve()), None)
     if fd is not None:
         fcntl.flock(fd, fcntl.LOCK_UN)
@@ -166,7 +187,7 @@ class Store:
     def __init__(self, data_dir: Path | str, max_bytes: int | None = None, check: bool = False) -> None:
         self.data_dir = Path(data_dir)
         self.data_dir.mkdir(parents=True, exist_ok=True)
-        self.path = self.data_dir / "fri.sqlite3"
+        self.path = self.data_dir / DB_NAME
         self.max_bytes = max_bytes
         self.write_error: str | None = None  # the last failed write's message, until a write succeeds
         # Why the last write failed for lack of room, until runs are deleted (or the process restarts):

@@ -9,7 +9,8 @@ from fastapi import APIRouter
 
 import fri_app
 from fri_app.api.deps import ServiceDep, SettingsDep, StoreDep
-from fri_app.api.schemas import Health
+from fri_app.api.schemas import Health, StoreIntegrity
+from fri_app.service.store import wal_at_claim
 
 router = APIRouter(prefix="/api/health", tags=["health"])
 
@@ -37,4 +38,5 @@ def health(store: StoreDep, service: ServiceDep, settings: SettingsDep) -> Healt
         journal_mode=store.journal_mode(), executor=service.executor_info(),
         queue_length=service.queue_length(), max_queue=service.max_queue,
         interrupted_at_start=service.interrupted_at_start,
+        store_integrity=StoreIntegrity(**(wal_at_claim(store.data_dir) or {})),
     )
