@@ -20,6 +20,7 @@ COMMANDS = (
     "power",
     "validate",
     "serve",
+    "backup",
 )
 
 
