@@ -57,7 +57,8 @@ def allowed_hosts(settings: Settings) -> tuple[str, ...] | None:
 
 def _open(app: FastAPI, settings: Settings, trial_fn: TrialFn | None) -> None:
     """What the routes are given, on ``app.state``: made once per app, closed by :func:`_close`."""
-    store = Store(settings.data_dir, max_bytes=settings.store_max_bytes(), check=True)
+    store = Store(settings.data_dir, max_bytes=settings.store_max_bytes(), check=True,
+                  retention=settings.retention())
     results = Results(store, draw_processes=settings.draw_processes)
     service = RunService(store, results, workers=settings.workers, dask=settings.dask,
                          max_queue=settings.max_queue, trial_fn=trial_fn, warm_workers=settings.warm_workers,

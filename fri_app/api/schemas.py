@@ -316,6 +316,7 @@ class RunListItem(BaseModel):
     name: Optional[str] = None
     note: Optional[str] = None
     overrides: Overrides = Overrides()
+    pinned: bool = Field(False, description="kept whatever the retention rule says")
 
 
 # ---------------------------------------------------------------- results

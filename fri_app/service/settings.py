@@ -13,6 +13,7 @@ from pydantic import Field, SecretStr, ValidationError, field_validator, model_v
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from fri_app.common.errors import UserError
+from fri_app.service.store import Retention
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
@@ -46,6 +47,10 @@ class Settings(BaseSettings):
                                                                "default: the disk)")
     max_analysis_gb: float | None = Field(8.0, gt=0, description="estimated analysis memory above which a "
                                                                   "run is refused (422)")
+    keep_runs: int | None = Field(None, ge=1, le=1_000_000, description="retention: keep at most this many "
+                                  "finished runs (the newest; pinned ones apart), deleting older ones as runs end")
+    keep_days: float | None = Field(None, gt=0, le=36500, description="retention: delete finished runs (not "
+                                    "pinned) this many days after they ended")
     min_free_disk_mb: float = Field(200.0, ge=0, description="free disk below which /api/health says degraded")
     max_header_bytes: int = Field(65_536, ge=4_096, le=16_777_216, description="largest request head (headers)")
     max_connections: int = Field(256, ge=8, le=100_000, description="concurrent connections (503 beyond)")
@@ -79,6 +84,9 @@ class Settings(BaseSettings):
 
     def analysis_max_bytes(self) -> int | None:
         return None if self.max_analysis_gb is None else int(self.max_analysis_gb * 2**30)
+
+    def retention(self) -> Retention:
+        return Retention(self.keep_runs, self.keep_days)
 
     def store_max_bytes(self) -> int | None:
         return None if self.max_store_mb is None else int(self.max_store_mb * 1e6)

@@ -21,7 +21,7 @@ import threading
 import time
 import zlib
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, NamedTuple
 
 from fri_app.common.errors import Conflict, NotFound, UserError
 from fri_app.service.wal import WalReport, inspect_wal
@@ -85,7 +85,19 @@ CREATE TABLE IF NOT EXISTS idempotency (
 CREATE INDEX IF NOT EXISTS runs_created ON runs(created_s);
 """
 # Columns added to ``runs`` after the first stores were written (added to an older file on open).
-_RUN_COLUMNS_ADDED = {"name": "TEXT", "note": "TEXT", "overrides": "TEXT"}
+_RUN_COLUMNS_ADDED = {"name": "TEXT", "note": "TEXT", "overrides": "TEXT", "pinned": "INTEGER NOT NULL DEFAULT 0"}
+
+
+class Retention(NamedTuple):
+    """Which finished runs the store deletes by itself: beyond the newest ``keep_runs`` finished
+    ones, or finished more than ``keep_days`` ago (None: no such rule). Pinned runs, and runs not
+    finished (queued, running, interrupted: a resume may still want them), are never deleted."""
+
+    keep_runs: int | None = None
+    keep_days: float | None = None
+
+    def active(self) -> bool:
+        return self.keep_runs is not None or self.keep_days is not None
 
 
 class StoreFull(UserError):
@@ -184,8 +196,11 @@ class Store:
     refuse a damaged file with one line (:class:`StoreUnavailable`).
     """
 
-    def __init__(self, data_dir: Path | str, max_bytes: int | None = None, check: bool = False) -> None:
+    def __init__(self, data_dir: Path | str, max_bytes: int | None = None, check: bool = False,
+                 retention: Retention | None = None) -> None:
         self.data_dir = Path(data_dir)
+        self.retention = retention or Retention()
+        self.retention_deleted: list[str] = []  # runs the retention rule deleted, in this process
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self.path = self.data_dir / DB_NAME
         self.max_bytes = max_bytes
@@ -205,6 +220,8 @@ class Store:
         except sqlite3.Error as exc:
             self.close()
             raise store_error(exc, self.path) from None
+        if self.retention.active():
+            self.apply_retention()
 
     # ---- connections ----
     def _db(self) -> sqlite3.Connection:
@@ -380,10 +397,10 @@ class Store:
     def list_runs(self, limit: int = 100, offset: int = 0) -> list[dict]:
         rows = self._db().execute(
             "SELECT r.id, r.protocol_name, r.status, r.seed, r.trials_per_condition, r.n_trials,"
-            " r.digest, r.replay_of, r.created_s, r.finished_s, r.name, r.note, r.overrides,"
+            " r.digest, r.replay_of, r.created_s, r.finished_s, r.name, r.note, r.overrides, r.pinned,"
             " (SELECT COUNT(*) FROM trials t WHERE t.run_id=r.id) AS trials_finished"
             " FROM runs r ORDER BY r.created_s DESC, r.id LIMIT ? OFFSET ?", (limit, offset)).fetchall()
-        return [dict(r, overrides=json.loads(r["overrides"] or "{}")) for r in rows]
+        return [dict(r, overrides=json.loads(r["overrides"] or "{}"), pinned=bool(r["pinned"])) for r in rows]
 
     def set_status(self, run_id: str, status: str, error: str | None = None,
                    digest: str | None = None, only_from: Iterable[str] | None = None) -> bool:
@@ -407,7 +424,58 @@ class Store:
                 fields["finished_s"] = None
             sets = ", ".join(f"{k}=?" for k in fields)
             db.execute(f"UPDATE runs SET {sets} WHERE id=?", (*fields.values(), run_id))
+        if status in FINISHED and self.retention.active():
+            self.apply_retention()
         return True
+
+    # ---- retention ----
+    def pin_run(self, run_id: str, pinned: bool = True) -> None:
+        """Keep a run whatever the retention rule says (``pinned=False``: let the rule have it)."""
+        with self._tx() as db:
+            cur = db.execute("UPDATE runs SET pinned=? WHERE id=?", (int(bool(pinned)), check_run_id(run_id)))
+            if cur.rowcount == 0:
+                raise NotFound(f"no run {run_id!r}")
+
+    def retention_candidates(self, now_s: float | None = None) -> list[str]:
+        """The runs :attr:`retention` would delete now (finished, unpinned; oldest first)."""
+        keep_runs, keep_days = self.retention
+        rows = self._db().execute(
+            "SELECT id, finished_s FROM runs WHERE status IN (?,?,?) AND pinned=0"
+            " ORDER BY COALESCE(finished_s, created_s) DESC, id", FINISHED).fetchall()
+        doomed = set()
+        if keep_runs is not None:
+            doomed.update(r["id"] for r in rows[keep_runs:])
+        if keep_days is not None:
+            cutoff = (time.time() if now_s is None else now_s) - keep_days * 86400.0
+            doomed.update(r["id"] for r in rows if r["finished_s"] is not None and r["finished_s"] < cutoff)
+        return [r["id"] for r in reversed(rows) if r["id"] in doomed]
+
+    def apply_retention(self, now_s: float | None = None) -> list[str]:
+        """Delete what :meth:`retention_candidates` names, each run in its own transaction; the
+        deleted ids. A failure is logged, never raised: it must not fail the run that just ended."""
+        deleted = []
+        try:
+            for run_id in self.retention_candidates(now_s):
+                with self._tx() as db:  # the status again under the write lock: never a run that restarted
+                    cur = db.execute("DELETE FROM runs WHERE id=? AND status IN (?,?,?) AND pinned=0",
+                                     (run_id, *FINISHED))
+                if cur.rowcount:
+                    deleted.append(run_id)
+        except (sqlite3.Error, UserError) as exc:
+            log.error("retention: could not delete finished runs: %s", exc)
+        if deleted:
+            self.full = None
+            self.retention_deleted.extend(deleted)
+            log.info("retention (%s): deleted %d finished run(s): %s", self.retention_rule(), len(deleted),
+                     ", ".join(deleted))
+        return deleted
+
+    def retention_rule(self) -> str:
+        """The rule in words (empty: none)."""
+        keep_runs, keep_days = self.retention
+        parts = ([f"keep the newest {keep_runs} finished runs"] if keep_runs is not None else []) + (
+            [f"delete finished runs after {keep_days:g} days"] if keep_days is not None else [])
+        return "; ".join(parts)
 
     def mark_interrupted(self) -> list[str]:
         """After a restart: runs a dead process left queued or running become ``interrupted``."""

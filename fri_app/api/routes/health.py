@@ -31,7 +31,8 @@ def health(store: StoreDep, service: ServiceDep, settings: SettingsDep) -> Healt
         problems.append(f"{free_mb:.0f} MB free on the data disk (below {settings.min_free_disk_mb:g} MB)")
     size_mb = store.size_bytes() / 1e6
     checks = {**runs, "store_writable": write_error is None, "free_disk_mb": round(free_mb, 1),
-              "store_mb": round(size_mb, 1), "max_store_mb": settings.max_store_mb}
+              "store_mb": round(size_mb, 1), "max_store_mb": settings.max_store_mb,
+              "retention": store.retention_rule() or None, "retention_deleted": len(store.retention_deleted)}
     return Health(
         status="degraded" if problems else "ok", problems=problems, checks=checks,
         version=fri_app.__version__, store=str(store.path.name),

@@ -54,6 +54,20 @@ def delete_run(run_id: RunIdPath, service: ServiceDep) -> ActionReply:
     return ActionReply(id=run_id, status="deleted")
 
 
+@router.put("/{run_id}/pin", response_model=ActionReply)
+def pin_run(run_id: RunIdPath, store: StoreDep) -> ActionReply:
+    """Keep the run whatever the retention rule (``--keep-runs``, ``--keep-days``) says."""
+    store.pin_run(run_id, True)
+    return ActionReply(id=run_id, status="pinned")
+
+
+@router.delete("/{run_id}/pin", response_model=ActionReply)
+def unpin_run(run_id: RunIdPath, store: StoreDep) -> ActionReply:
+    """Let the retention rule delete the run once it is among the old finished ones."""
+    store.pin_run(run_id, False)
+    return ActionReply(id=run_id, status="unpinned")
+
+
 @router.post("/{run_id}/cancel", status_code=202, response_model=ActionReply)
 def cancel_run(run_id: RunIdPath, service: ServiceDep):
     return _accepted(ActionReply(id=run_id, status=service.cancel(run_id)))

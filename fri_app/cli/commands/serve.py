@@ -30,6 +30,10 @@ def register(sub) -> None:
     p.add_argument("--max-store-mb", type=float, default=None, help="size budget of the store (default: the disk)")
     p.add_argument("--max-analysis-gb", type=float, default=None,
                    help="estimated analysis memory above which a run is refused (default 8)")
+    p.add_argument("--keep-runs", type=int, default=None, metavar="N",
+                   help="retention: keep the newest N finished runs, delete older unpinned ones (default: all)")
+    p.add_argument("--keep-days", type=float, default=None, metavar="D",
+                   help="retention: delete unpinned finished runs D days after they ended (default: never)")
     p.add_argument("--max-queue", type=int, default=None, help="runs that may wait (default 8; 429 beyond)")
     p.add_argument("--cors-origin", action="append", default=None, dest="cors_origins",
                    help="allow this browser origin (CORS is closed by default)")
@@ -49,7 +53,7 @@ def settings_from_args(args):
 
     given = {k: getattr(args, k) for k in ("host", "port", "data_dir", "workers", "dask", "token", "token_file",
                                            "allowed_hosts", "trial_timeout_s", "max_store_mb", "max_analysis_gb",
-                                           "max_queue", "cors_origins", "draw_processes")}
+                                           "max_queue", "cors_origins", "draw_processes", "keep_runs", "keep_days")}
     return load_settings(warm_workers=True, **given)
 
 
