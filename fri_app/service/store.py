@@ -453,19 +453,25 @@ class Store:
     def apply_retention(self, now_s: float | None = None) -> list[str]:
         """Delete what :meth:`retention_candidates` names, each run in its own transaction; the
         deleted ids. A failure is logged, never raised: it must not fail the run that just ended."""
-        deleted = []
+        deleted: list[str] = []
         try:
             for run_id in self.retention_candidates(now_s):
-                with self._tx() as db:  # the status again under the write lock: never a run that restarted
-                    cur = db.execute("DELETE FROM runs WHERE id=? AND status IN (?,?,?) AND pinned=0",
-                                     (run_id, *FINISHED))
-                if cur.rowcount:
-                    deleted.append(run_id)
+                try:
+                    with self._tx() as db:  # the status again under the write lock: never a run that restarted
+                        cur = db.execute("DELETE FROM runs WHERE id=? AND status IN (?,?,?) AND pinned=0",
+                                         (run_id, *FINISHED))
+                        if cur.rowcount:  # counted before the commit: a reader never sees it gone uncounted
+                            deleted.append(run_id)
+                            self.retention_deleted.append(run_id)
+                except BaseException:
+                    if deleted and deleted[-1] == run_id:
+                        deleted.pop()
+                        self.retention_deleted.pop()
+                    raise
         except (sqlite3.Error, UserError) as exc:
             log.error("retention: could not delete finished runs: %s", exc)
         if deleted:
             self.full = None
-            self.retention_deleted.extend(deleted)
             log.info("retention (%s): deleted %d finished run(s): %s", self.retention_rule(), len(deleted),
                      ", ".join(deleted))
         return deleted

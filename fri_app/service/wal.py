@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import struct
 from pathlib import Path
-from typing import TypedDict
+from typing import NamedTuple, TypedDict
 
 WAL_HEADER_BYTES = 32
 FRAME_HEADER_BYTES = 24
@@ -62,70 +62,78 @@ def _checksum(data: bytes, big_endian: bool, s0: int = 0, s1: int = 0) -> tuple[
     return s0, s1
 
 
-def inspect_wal(wal_path: Path | str) -> WalReport | None:
-    """The report of the WAL at ``wal_path``; None when there is none or it holds no frame (a
-    clean stop, or a WAL that SQLite had just reset)."""
-    path = Path(wal_path)
-    try:
-        data = path.read_bytes()
-    except (FileNotFoundError, IsADirectoryError):
-        return None
-    if len(data) < WAL_HEADER_BYTES + FRAME_HEADER_BYTES:
-        return None
+class _Header(NamedTuple):
+    big_endian: bool
+    page_size: int
+    salts: tuple[int, int]
+    checksum: tuple[int, int]
+    valid: bool  # its own checksum holds
+
+
+def _header(data: bytes) -> _Header | None:
     magic, _version, page_size, _seq, salt1, salt2, c1, c2 = struct.unpack(">8I", data[:WAL_HEADER_BYTES])
+    if magic not in MAGIC or not 512 <= page_size <= 65536 or page_size & (page_size - 1):
+        return None
     big = magic == MAGIC[1]
-    header_valid = (magic in MAGIC and 512 <= page_size <= 65536 and page_size & (page_size - 1) == 0
-                    and _checksum(data[:24], big) == (c1, c2))
-    if magic not in MAGIC or not 512 <= page_size <= 65536:
-        return _report(len(data), False, 0, 0, 0, 0, 0,
-                       "the WAL's header is not a WAL header: SQLite ignores the whole file")
-    frame_bytes = FRAME_HEADER_BYTES + page_size
-    n_frames = (len(data) - WAL_HEADER_BYTES) // frame_bytes
-    s0, s1 = (c1, c2)
-    valid_through = 0     # frames whose checksum chain holds
-    recovered = commits_recovered = 0
-    current = dropped_commits = 0
-    chain_ok = header_valid
-    for k in range(n_frames):
-        off = WAL_HEADER_BYTES + k * frame_bytes
+    return _Header(big, page_size, (salt1, salt2), (c1, c2), _checksum(data[:24], big) == (c1, c2))
+
+
+def _scan(data: bytes, h: _Header) -> tuple[int, int, int, int]:
+    """Frames of the current salts, frames up to the last valid commit, commits kept, commits
+    after the first frame that fails its checksum."""
+    frame_bytes = FRAME_HEADER_BYTES + h.page_size
+    s0, s1 = h.checksum
+    current = recovered = commits_kept = commits_lost = 0
+    chain_ok = h.valid
+    for off in range(WAL_HEADER_BYTES, len(data) - frame_bytes + 1, frame_bytes):
         fh = data[off:off + FRAME_HEADER_BYTES]
-        _pgno, commit, f_salt1, f_salt2, f1, f2 = struct.unpack(">6I", fh)
-        if (f_salt1, f_salt2) != (salt1, salt2):
+        _pgno, commit, salt1, salt2, f1, f2 = struct.unpack(">6I", fh)
+        if h.valid and (salt1, salt2) != h.salts:
             if chain_ok:  # the rest is from before the last reset (or garbage): SQLite stops here
                 break
             continue
         current += 1
         if chain_ok:
-            s0, s1 = _checksum(fh[:8], big, s0, s1)
-            s0, s1 = _checksum(data[off + FRAME_HEADER_BYTES:off + frame_bytes], big, s0, s1)
-            if (s0, s1) == (f1, f2):
-                valid_through = k + 1
+            s0, s1 = _checksum(fh[:8], h.big_endian, s0, s1)
+            s0, s1 = _checksum(data[off + FRAME_HEADER_BYTES:off + frame_bytes], h.big_endian, s0, s1)
+            chain_ok = (s0, s1) == (f1, f2)
+            if chain_ok:
                 if commit:
-                    recovered, commits_recovered = valid_through, commits_recovered + 1
+                    recovered, commits_kept = current, commits_kept + 1
                 continue
-            chain_ok = False
-        if commit:
-            dropped_commits += 1
-    if not header_valid:
-        # a broken header: the salts cannot be trusted either; count what looks like commits
-        dropped_commits = sum(1 for k in range(n_frames) if struct.unpack(
-            ">I", data[WAL_HEADER_BYTES + k * frame_bytes + 4:WAL_HEADER_BYTES + k * frame_bytes + 8])[0])
-        current = n_frames
+        # a broken header: its salts cannot be trusted, so every frame counts; what looks like a commit is lost
+        commits_lost += bool(commit)
+    return current, recovered, commits_kept, commits_lost
+
+
+def inspect_wal(wal_path: Path | str) -> WalReport | None:
+    """The report of the WAL at ``wal_path``; None when there is none or it holds no frame (a
+    clean stop, or a WAL that SQLite had just reset)."""
+    try:
+        data = Path(wal_path).read_bytes()
+    except (FileNotFoundError, IsADirectoryError):
+        return None
+    if len(data) < WAL_HEADER_BYTES + FRAME_HEADER_BYTES:
+        return None
+    h = _header(data)
+    if h is None:
+        return _report(len(data), False, 0, 0, 0, 0, 0, "the WAL's header is not a WAL header: SQLite ignores "
+                                                        "the whole file")
+    current, recovered, commits_kept, commits_lost = _scan(data, h)
     if current == 0:
         return None
     dropped = current - recovered
     parts = []
     if recovered:
-        parts.append(f"{commits_recovered} committed transaction(s) ({recovered} frames) recovered")
-    if dropped_commits:
-        why = "its header's checksum fails" if not header_valid else "a frame's checksum fails"
-        parts.append(f"{dropped_commits} committed transaction(s) DROPPED because the WAL is damaged ({why}): "
+        parts.append(f"{commits_kept} committed transaction(s) ({recovered} frames) recovered")
+    if commits_lost:
+        why = "its header's checksum fails" if not h.valid else "a frame's checksum fails"
+        parts.append(f"{commits_lost} committed transaction(s) DROPPED because the WAL is damaged ({why}): "
                      "runs or trials stored just before the crash may be missing, and runs finished then "
                      "may show as interrupted")
     elif dropped:
         parts.append(f"{dropped} frame(s) of a transaction the crash cut short discarded (never committed)")
-    return _report(len(data), header_valid, current, recovered, commits_recovered, dropped, dropped_commits,
-                   "; ".join(parts))
+    return _report(len(data), h.valid, current, recovered, commits_kept, dropped, commits_lost, "; ".join(parts))
 
 
 def _report(wal_bytes: int, header_valid: bool, frames: int, recovered: int, commits_recovered: int,

@@ -130,3 +130,16 @@ def test_health_of_a_cleanly_stopped_store_reports_nothing(tmp_path):
     with TestClient(app, base_url="http://127.0.0.1") as client:
         integrity = client.get("/api/health").json()["store_integrity"]
     assert integrity["recovered_wal"] is False and integrity["wal_bytes"] == 0
+
+
+def test_a_wal_whose_header_fails_its_checksum_loses_every_commit(tmp_path):
+    _crashed_store(tmp_path)
+    wal = tmp_path / (DB_NAME + "-wal")
+    before = inspect_wal(wal)
+    data = bytearray(wal.read_bytes())
+    data[12] ^= 0x01  # the checkpoint sequence: covered by the header's checksum
+    wal.write_bytes(bytes(data))
+    report = inspect_wal(wal)
+    assert not report["header_valid"] and not report["recovered_wal"]
+    assert report["commits_dropped"] == before["commits_recovered"] and report["frames_recovered"] == 0
+    assert _sqlite_frames(tmp_path) == 0  # SQLite ignores the whole WAL, as reported
