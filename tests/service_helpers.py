@@ -125,3 +125,23 @@ def main(argv: list[str]) -> int:
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))
+
+
+def analysis_dies_for_seed_1(store, run_id: str) -> None:
+    """An analysis (``create_app(analysis_fn=…)``) whose process dies on a run of seed 1 — as the
+    OOM killer or a native crash would end it — and analyses any other run for real."""
+    if store.get_run(run_id)["seed"] == 1:
+        os._exit(3)
+    from fri_app.service.analysis import Analyses
+
+    Analyses(store).analyse_and_store(run_id)
+
+
+def analysis_out_of_memory_for_seed_2(store, run_id: str) -> None:
+    """An analysis that asks for more memory than the machine has on a run of seed 2 (a real
+    MemoryError from numpy), and analyses any other run for real."""
+    if store.get_run(run_id)["seed"] == 2:
+        np.ones(2**62, dtype=np.uint8)
+    from fri_app.service.analysis import Analyses
+
+    Analyses(store).analyse_and_store(run_id)

@@ -28,6 +28,7 @@ from fri_app.api.routes.live import LiveClients
 from fri_app.api.schemas import PROBLEM_RESPONSES
 from fri_app.common.errors import UserError
 from fri_app.service import protocol as protocol_mod
+from fri_app.service.analysis_process import AnalyseFn, AnalysisProcess
 from fri_app.service.results import Results
 from fri_app.service.runs import RunService, TrialFn
 from fri_app.service.scene_state import SceneState
@@ -55,11 +56,13 @@ def allowed_hosts(settings: Settings) -> tuple[str, ...] | None:
     return tuple(settings.allowed_hosts) or None
 
 
-def _open(app: FastAPI, settings: Settings, trial_fn: TrialFn | None) -> None:
+def _open(app: FastAPI, settings: Settings, trial_fn: TrialFn | None, analysis_fn: AnalyseFn | None = None) -> None:
     """What the routes are given, on ``app.state``: made once per app, closed by :func:`_close`."""
     store = Store(settings.data_dir, max_bytes=settings.store_max_bytes(), check=True,
                   retention=settings.retention())
-    results = Results(store, draw_processes=settings.draw_processes)
+    analyser = (AnalysisProcess(settings.data_dir, settings.store_max_bytes(), warm=settings.warm_workers,
+                                analyse_fn=analysis_fn) if settings.analysis_process else None)
+    results = Results(store, draw_processes=settings.draw_processes, analysis_process=analyser)
     service = RunService(store, results, workers=settings.workers, dask=settings.dask,
                          max_queue=settings.max_queue, trial_fn=trial_fn, warm_workers=settings.warm_workers,
                          trial_timeout_s=settings.trial_timeout_s,
@@ -80,15 +83,17 @@ def _close(app: FastAPI) -> None:
     app.state.results.close()
 
 
-def create_app(settings: Settings, trial_fn: TrialFn | None = None, static_dir: Path | None = None) -> FastAPI:
-    """The app for ``settings``; ``trial_fn`` runs each trial (None: the closed-loop trial)."""
+def create_app(settings: Settings, trial_fn: TrialFn | None = None, static_dir: Path | None = None,
+               analysis_fn: AnalyseFn | None = None) -> FastAPI:
+    """The app for ``settings``; ``trial_fn`` runs each trial (None: the closed-loop trial);
+    ``analysis_fn(store, run_id)`` replaces the analysis in its process (tests)."""
     data_dir = Path(settings.data_dir)
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
         lock_data_dir(data_dir)
         protocol_mod.warm()
-        _open(app, settings, trial_fn)
+        _open(app, settings, trial_fn, analysis_fn)
         if settings.warm_workers:  # the dashboard's first brain frame needs every area's profile (~1 s)
             threading.Thread(target=warm_planes, name="fri-warm-planes", daemon=True).start()
         try:

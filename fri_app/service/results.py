@@ -14,12 +14,13 @@ from __future__ import annotations
 
 from fri_app.common.naming import map_file_stem
 from fri_app.service import export
-from fri_app.service.analysis import Analyses
+from fri_app.service.analysis import Analyses, stored_analysis
+from fri_app.service.analysis_process import AnalysisProcess
 from fri_app.service.findings import format_statistic
 from fri_app.service.maps import Maps
 from fri_app.service.readout import Readout
 from fri_app.service.slices import Slices
-from fri_app.service.store import Store
+from fri_app.service.store import Store, StoreFull
 
 # service/validation imports these two from here: the one file-name rule, a finding in one line.
 safe_file_name = map_file_stem
@@ -32,8 +33,10 @@ class Results:
     slices drawn in that many processes beside this one (0: in this process's threads);
     :meth:`close` stops its threads and processes."""
 
-    def __init__(self, store: Store, draw_processes: int = 0) -> None:
+    def __init__(self, store: Store, draw_processes: int = 0,
+                 analysis_process: AnalysisProcess | None = None) -> None:
         self.store = store
+        self.analysis_process = analysis_process
         self.analyses = Analyses(store, on_analysed=self._analysed)
         self.maps = Maps(store, self.analyses)
         self.slices = Slices(self.maps, draw_processes=draw_processes)
@@ -44,8 +47,20 @@ class Results:
         self.slices.prepared.schedule(run_id, images=images)
 
     def analyse_and_store(self, run_id: str) -> dict:
-        """Analyse a finished run and store ``analysis.json``; that JSON (with the summary)."""
-        return self.analyses.analyse_and_store(run_id)
+        """Analyse a finished run and store ``analysis.json``; that JSON (with the summary). With
+        an ``analysis_process`` the analysis runs there (a failure fails this run only) and this
+        process then reads what it stored, as after a restart."""
+        if self.analysis_process is None:
+            return self.analyses.analyse_and_store(run_id)
+        try:
+            self.analysis_process.analyse(run_id)
+        except StoreFull as exc:
+            self.store.full = str(exc)
+            raise
+        self.analyses.drop(run_id)  # what this process held of an earlier analysis is stale now
+        self.slices.prepared.discard_run(run_id)
+        self.slices.prepared.schedule(run_id, images={})  # its maps ready to draw, from the store
+        return stored_analysis(self.store, run_id)
 
     def export_files(self, run_id: str) -> dict[str, bytes]:
         """Everything the run exports (file name -> bytes): what ``fri run --out`` writes."""
@@ -56,6 +71,8 @@ class Results:
         return export.export_zip(self.store, self.maps, self.slices, run_id)
 
     def close(self) -> None:
+        if self.analysis_process is not None:
+            self.analysis_process.close()
         self.slices.close()
 
     def __enter__(self) -> Results:

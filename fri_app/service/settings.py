@@ -51,6 +51,8 @@ class Settings(BaseSettings):
                                   "finished runs (the newest; pinned ones apart), deleting older ones as runs end")
     keep_days: float | None = Field(None, gt=0, le=36500, description="retention: delete finished runs (not "
                                     "pinned) this many days after they ended")
+    analysis_process: bool = Field(True, description="analyse runs in a process of the server's own (a failing "
+                                   "analysis fails its run, not the server); False: in the server's process")
     min_free_disk_mb: float = Field(200.0, ge=0, description="free disk below which /api/health says degraded")
     max_header_bytes: int = Field(65_536, ge=4_096, le=16_777_216, description="largest request head (headers)")
     max_connections: int = Field(256, ge=8, le=100_000, description="concurrent connections (503 beyond)")

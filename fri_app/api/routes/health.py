@@ -8,7 +8,7 @@ import shutil
 from fastapi import APIRouter
 
 import fri_app
-from fri_app.api.deps import ServiceDep, SettingsDep, StoreDep
+from fri_app.api.deps import ResultsDep, ServiceDep, SettingsDep, StoreDep
 from fri_app.api.schemas import Health, StoreIntegrity
 from fri_app.service.store import wal_at_claim
 
@@ -16,7 +16,7 @@ router = APIRouter(prefix="/api/health", tags=["health"])
 
 
 @router.get("", response_model=Health)
-def health(store: StoreDep, service: ServiceDep, settings: SettingsDep) -> Health:
+def health(store: StoreDep, service: ServiceDep, settings: SettingsDep, results: ResultsDep) -> Health:
     runs = service.health()
     problems = []
     if not runs["dispatcher_alive"]:
@@ -32,7 +32,9 @@ def health(store: StoreDep, service: ServiceDep, settings: SettingsDep) -> Healt
     size_mb = store.size_bytes() / 1e6
     checks = {**runs, "store_writable": write_error is None, "free_disk_mb": round(free_mb, 1),
               "store_mb": round(size_mb, 1), "max_store_mb": settings.max_store_mb,
-              "retention": store.retention_rule() or None, "retention_deleted": len(store.retention_deleted)}
+              "retention": store.retention_rule() or None, "retention_deleted": len(store.retention_deleted),
+              "analysis_process": (results.analysis_process.health() if results.analysis_process is not None
+                                   else None)}
     return Health(
         status="degraded" if problems else "ok", problems=problems, checks=checks,
         version=fri_app.__version__, store=str(store.path.name),
