@@ -22,6 +22,12 @@ from fri_app.service.trial_maps import TrialMaps
 RUN_ID_PATTERN = "^[0-9a-f]{12}$"
 
 
+def example(*values) -> dict:
+    """``Query(..., **example("axial", "ortho"))``: the values /docs shows and fills in for a
+    parameter (OpenAPI's parameter ``examples``; every parameter has one, a test checks it)."""
+    return {"openapi_examples": {str(v) if str(v) else "empty": {"value": v} for v in values}}
+
+
 # async: no thread hop per request; HTTPConnection: the same for HTTP routes and WebSockets
 async def get_store(conn: HTTPConnection) -> Store:
     return conn.app.state.store
@@ -55,7 +61,9 @@ SceneDep = Annotated[SceneState, Depends(get_scene)]
 TrialMapsDep = Annotated[TrialMaps, Depends(get_trial_maps)]
 
 RunIdPath = Annotated[str, Path(description="a run id: 12 lower-case hex characters", min_length=12,
+                                **example("3f2a9c0d1e4b"),
                                 max_length=12, pattern=RUN_ID_PATTERN)]
-TrialIndexPath = Annotated[int, Path(ge=0, le=100000, description="the trial's index in the run")]
+TrialIndexPath = Annotated[int, Path(ge=0, le=100000, description="the trial's index in the run", **example(0, 5))]
 MapNameQuery = Annotated[str, Query(min_length=1, max_length=220,
+                                    **example("t:precision - power", "activation:power", "bold"),
                                     description="activation:<condition>, bold, t:<contrast> or z:<contrast>")]

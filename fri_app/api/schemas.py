@@ -586,14 +586,15 @@ class SceneInfo(BaseModel):
 
 
 class SceneShow(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"run": "3f2a9c0d1e4b", "trial": 0, "t_s": 1.5}]})
     run: str = Field(..., pattern=RUN_ID_PATTERN, description="run id")
     trial: int = Field(..., ge=0, le=100000, description="trial index in the run")
     t_s: float = Field(0.0, ge=-1e6, le=1e6, description="simulated time in the trial (s)")
 
 
 class SceneSeek(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"t_s": 2.0}]})
     t_s: float = Field(..., ge=-1e6, le=1e6)
 
 

@@ -12,6 +12,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 from fastapi.concurrency import run_in_threadpool
 
+from fri_app.api.deps import example
 from fri_app.api.schemas import AtlasPlanes
 from fri_app.imaging.conventions import CONVENTIONS
 from fri_app.service.trial_maps import atlas_planes, parse_xyz
@@ -20,8 +21,10 @@ router = APIRouter(prefix="/api/atlas", tags=["atlas"])
 
 
 @router.get("/planes", response_model=AtlasPlanes)
-async def planes(xyz: Annotated[str, Query(max_length=64, description="the cuts x,y,z in MNI mm")] = "-40,-40,44",
-                 convention: Annotated[str, Query(pattern=f"^({'|'.join(CONVENTIONS)})$")] = "neurological"):
+async def planes(xyz: Annotated[str, Query(max_length=64, description="the cuts x,y,z in MNI mm",
+                                                      **example("-40,-40,44"))] = "-40,-40,44",
+                 convention: Annotated[str, Query(pattern=f"^({'|'.join(CONVENTIONS)})$",
+                                                             **example("neurological"))] = "neurological"):
     """The three views' base panels and area profiles through ``xyz`` (for painting in the page)."""
     snapped = tuple(float(round(v)) for v in parse_xyz(xyz))  # the renderer snaps to whole voxels: so does the cache
     return await run_in_threadpool(atlas_planes, snapped, convention)

@@ -6,11 +6,13 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Query
 
+from fri_app.api.deps import example
 from fri_app.api.schemas import AreaRow, CatalogueEntry, CatalogueFile, ObjectCatalogue, ObjectCheck
 from fri_app.service import catalogue
 
 router = APIRouter(prefix="/api", tags=["catalogue"])
-NamePath = Annotated[str, Path(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
+NamePath = Annotated[str, Path(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$",
+                                     **example("default", "optic-ataxia"))]
 LOOSE = {"response_model_exclude_unset": True}
 
 
@@ -49,6 +51,7 @@ def objects() -> dict:
 
 
 @router.get("/objects/check", response_model=ObjectCheck, **LOOSE)
-def check_object(spec: Annotated[str, Query(description="an object spec, e.g. box:60x60x120")]) -> dict:
+def check_object(spec: Annotated[str, Query(description="an object spec, e.g. box:60x60x120",
+                                               **example("box:60x60x120"))]) -> dict:
     """Parse one object spec: ``{"valid": true}`` or the parser's message."""
     return catalogue.check_object(spec)

@@ -14,10 +14,10 @@ import json
 import time
 from typing import Annotated, Optional
 
-from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Path, Query, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import StreamingResponse
 
-from fri_app.api.deps import ServiceDep, StoreDep
+from fri_app.api.deps import ServiceDep, StoreDep, example
 from fri_app.common.errors import UserError
 from fri_app.service.runs import QueueFull, RunService
 from fri_app.service.store import check_run_id
@@ -84,8 +84,9 @@ async def live_ws(websocket: WebSocket, run_id: str, store: StoreDep, service: S
 
 
 @router.get("", responses={200: {"content": {"text/event-stream": {}}}})
-async def live_sse(request: Request, run_id: str, store: StoreDep, service: ServiceDep,
-                   max_frames: Annotated[Optional[int], Query(ge=1, le=100000,
+async def live_sse(request: Request, run_id: Annotated[str, Path(**example("3f2a9c0d1e4b"))], store: StoreDep,
+                   service: ServiceDep,
+                   max_frames: Annotated[Optional[int], Query(ge=1, le=100000, **example(20),
                                                               description="stop after this many frames")] = None):
     """The same frames as Server-Sent Events (``data: {json}``), for clients without WebSocket."""
     check_run_id(run_id)

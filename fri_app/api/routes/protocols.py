@@ -5,17 +5,23 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Path, Query
 
-from fri_app.api.deps import ServiceDep, SettingsDep, StoreDep
+from fri_app.api.deps import ServiceDep, SettingsDep, StoreDep, example
 from fri_app.api.schemas import PowerReport, Protocol, ProtocolSummary, ProtocolValidation
 from fri_app.service import protocol as protocol_mod
 
 router = APIRouter(prefix="/api/protocols", tags=["protocols"])
-ProtocolName = Annotated[str, Path(min_length=1, max_length=64, pattern=r"^[a-z0-9][a-z0-9-]{0,63}$")]
-ProtocolBody = Annotated[Any, Body(description="a protocol object")]
+# /docs's example body: the shipped quick protocol under a name of one's own
+QUICK_EXAMPLE = {**protocol_mod.load("quick"), "name": "my-quick"}
+ProtocolName = Annotated[str, Path(min_length=1, max_length=64, pattern=r"^[a-z0-9][a-z0-9-]{0,63}$",
+                                           **example("precision-vs-power", "quick"))]
+ProtocolBody = Annotated[Any, Body(description="a protocol object", openapi_examples={
+    "quick": {"summary": "the shipped quick protocol, renamed", "value": {**QUICK_EXAMPLE}}})]
 LOOSE = {"response_model_exclude_unset": True}
-SubjectsQuery = Annotated[str, Query(max_length=40, description="group sizes: A:B[:STEP] or N,N,…")]
-TrialsQuery = Annotated[str, Query(max_length=80, description="other trials per condition: T,T,…")]
-StudiesQuery = Annotated[int, Query(ge=100, le=20000, description="simulated studies per point")]
+SubjectsQuery = Annotated[str, Query(max_length=40, description="group sizes: A:B[:STEP] or N,N,…",
+                                     **example("4:40", "8,16,32"))]
+TrialsQuery = Annotated[str, Query(max_length=80, description="other trials per condition: T,T,…",
+                                   **example("", "4,16"))]
+StudiesQuery = Annotated[int, Query(ge=100, le=20000, description="simulated studies per point", **example(2000))]
 
 
 @router.get("", response_model=list[ProtocolSummary])

@@ -10,7 +10,7 @@ from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import PlainTextResponse, Response
 
-from fri_app.api.deps import MapNameQuery, ResultsDep, RunIdPath, StoreDep
+from fri_app.api.deps import MapNameQuery, ResultsDep, RunIdPath, StoreDep, example
 from fri_app.api.middleware import png_response
 from fri_app.api.schemas import ClusterRow, Summary, Timecourses, Timeline
 from fri_app.common.jsonable import to_jsonable
@@ -24,13 +24,14 @@ from fri_app.service.export import timecourses_csv
 router = APIRouter(prefix="/api/runs/{run_id}", tags=["results"])
 AreaQuery = Annotated[Optional[str], Query(
     min_length=1, max_length=16, pattern=r"^[A-Za-z0-9]{1,8}(_[LR])?$",
-    description="an area (AIP) or area and hemisphere (AIP_L); all when omitted")]
+    description="an area (AIP) or area and hemisphere (AIP_L); all when omitted", **example("AIP_L", "AIP"))]
 CutQuery = Annotated[Optional[str], Query(
     max_length=60, pattern=r"^\s*-?[0-9.]+\s*(,\s*-?[0-9.]+\s*,\s*-?[0-9.]+\s*)?$",
-    description="mm along the view's axis, or x,y,z MNI mm (ortho); default the peak")]
-ScanTimeQuery = Annotated[Optional[float], Query(ge=-1e6, le=1e6, description="scan time (s) for map=bold")]
+    description="mm along the view's axis, or x,y,z MNI mm (ortho); default the peak", **example("40", "-40,-40,44"))]
+ScanTimeQuery = Annotated[Optional[float], Query(ge=-1e6, le=1e6, description="scan time (s) for map=bold",
+                                                 **example(60.0))]
 ThresholdQuery = Annotated[Optional[float], Query(
-    ge=0, le=1e6, description="|value| below which nothing is painted; default 10 % of the peak")]
+    ge=0, le=1e6, description="|value| below which nothing is painted; default 10 % of the peak", **example(3.0))]
 LOOSE = {"response_model_exclude_unset": True}
 
 
@@ -40,7 +41,8 @@ def _download(data: bytes | str, media_type: str, filename: str) -> Response:
 
 @router.get("/timecourses", response_model=Timecourses, responses={200: {"content": {"text/csv": {}}}})
 def timecourses(run_id: RunIdPath, store: StoreDep, area: AreaQuery = None,
-                kind: Literal["activation", "bold"] = "activation", format: Literal["json", "csv"] = "json"):
+                kind: Annotated[Literal["activation", "bold"], Query(**example("activation", "bold"))] = "activation",
+                format: Annotated[Literal["json", "csv"], Query(**example("json", "csv"))] = "json"):
     """Activation (per trial, simulated time) or BOLD (per scan) time courses per area."""
     store.get_run(run_id)
     tc = (maps.activation_timecourses(store, run_id, area) if kind == "activation"
@@ -53,7 +55,8 @@ def timecourses(run_id: RunIdPath, store: StoreDep, area: AreaQuery = None,
 
 @router.get("/maps/{name}.nii.gz", responses={200: {"content": {"application/gzip": {}}}})
 async def map_nifti(run_id: RunIdPath, results: ResultsDep, store: StoreDep,
-                    name: Annotated[str, PathParam(min_length=1, max_length=220)],
+                    name: Annotated[str, PathParam(min_length=1, max_length=220,
+                                                   **example("t:precision - power", "bold"))],
                     t: ScanTimeQuery = None):
     """A map as NIfTI (MNI space): activation:<condition>, t:<contrast>, z:<contrast>, bold (at t)."""
     maps.check_map_name(name)
@@ -64,8 +67,9 @@ async def map_nifti(run_id: RunIdPath, results: ResultsDep, store: StoreDep,
 
 @router.get("/slices.png", responses={200: {"content": {"image/png": {}}}})
 async def slices_png(run_id: RunIdPath, results: ResultsDep, request: Request, map: MapNameQuery,
-                     view: View = "ortho", cut: CutQuery = None, t: ScanTimeQuery = None,
-                     threshold: ThresholdQuery = None, convention: Convention = "neurological"):
+                     view: Annotated[View, Query(**example("ortho", "axial"))] = "ortho", cut: CutQuery = None,
+                     t: ScanTimeQuery = None, threshold: ThresholdQuery = None,
+                     convention: Annotated[Convention, Query(**example("neurological"))] = "neurological"):
     """A map painted on the MRI template: one view or the three (sagittal, coronal, axial)."""
     # 404/422 raised here; a slice drawn before is answered at once, a new one is drawn on the
     # server's drawing threads, first come first served
@@ -76,7 +80,8 @@ async def slices_png(run_id: RunIdPath, results: ResultsDep, request: Request, m
 
 @router.get("/clusters", response_model=dict[str, list[ClusterRow]], **LOOSE)
 def cluster_table(run_id: RunIdPath, store: StoreDep,
-                  contrast: Annotated[Optional[str], Query(min_length=1, max_length=200)] = None) -> dict:
+                  contrast: Annotated[Optional[str], Query(min_length=1, max_length=200,
+                                                            **example("precision - power"))] = None) -> dict:
     """Clusters of a contrast (peak MNI and Talairach mm, size, atlas label, modelled area)."""
     store.get_run(run_id)
     return to_jsonable(maps.clusters(store, run_id, contrast))

@@ -6,7 +6,7 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query
 from fastapi.responses import JSONResponse
 
-from fri_app.api.deps import RunIdPath, ServiceDep, StoreDep
+from fri_app.api.deps import RunIdPath, ServiceDep, StoreDep, example
 from fri_app.api.schemas import ActionReply, RunCreated, RunListItem, RunRequest, RunStatus
 from fri_app.service import protocol as protocol_mod
 from fri_app.service.runs import run_status
@@ -19,7 +19,7 @@ def _accepted(model) -> JSONResponse:
 
 
 IdempotencyKey = Annotated[str | None, Header(
-    alias="Idempotency-Key", min_length=1, max_length=200, pattern=r"^[\x21-\x7e]+$",
+    alias="Idempotency-Key", min_length=1, max_length=200, pattern=r"^[\x21-\x7e]+$", **example("7c1e-run-42"),
     description="a client's own key for this request: sent again (a retry), the same run is answered")]
 
 
@@ -35,8 +35,8 @@ def create_run(req: RunRequest, store: StoreDep, service: ServiceDep, idempotenc
 
 
 @router.get("", response_model=list[RunListItem])
-def list_runs(store: StoreDep, limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-              offset: Annotated[int, Query(ge=0, le=10**9)] = 0) -> list[dict]:
+def list_runs(store: StoreDep, limit: Annotated[int, Query(ge=1, le=1000, **example(20))] = 100,
+              offset: Annotated[int, Query(ge=0, le=10**9, **example(0, 20))] = 0) -> list[dict]:
     """The runs, newest first."""
     return store.list_runs(limit=limit, offset=offset)
 

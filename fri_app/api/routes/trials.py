@@ -8,7 +8,7 @@ from fastapi import APIRouter, Query
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 
-from fri_app.api.deps import RunIdPath, ServiceDep, StoreDep, TrialIndexPath, TrialMapsDep
+from fri_app.api.deps import RunIdPath, ServiceDep, StoreDep, TrialIndexPath, TrialMapsDep, example
 from fri_app.api.schemas import TrialLevels, TrialRecord
 from fri_app.common.errors import NotFound
 from fri_app.imaging.conventions import Convention
@@ -46,13 +46,15 @@ def _image_response(image: TrialImage) -> Response:
 @router.get("/activation.png", responses={200: {"content": {"image/png": {}}}})
 async def activation_png(
         run_id: RunIdPath, index: TrialIndexPath, maps: TrialMapsDep, service: ServiceDep,
-        t: Annotated[float, Query(ge=-1e6, le=1e6, description="simulated time in the trial (s)")] = 0.0,
-        view: View = "axial",
-        cut: Annotated[Optional[float], Query(ge=-200, le=200, description="cut in mm (MNI)")] = None,
-        threshold: Annotated[float, Query(ge=0, le=1e6)] = 0.1,
-        convention: Convention = "neurological",
+        t: Annotated[float, Query(ge=-1e6, le=1e6, description="simulated time in the trial (s)",
+                                   **example(1.5))] = 0.0,
+        view: Annotated[View, Query(**example("axial", "ortho"))] = "axial",
+        cut: Annotated[Optional[float], Query(ge=-200, le=200, description="cut in mm (MNI)", **example(40))] = None,
+        threshold: Annotated[float, Query(ge=0, le=1e6, **example(0.1))] = 0.1,
+        convention: Annotated[Convention, Query(**example("neurological"))] = "neurological",
         xyz: Annotated[Optional[str], Query(
-            max_length=64, description="the three cuts x,y,z in MNI mm (all views through one point); overrides cut")]
+            max_length=64, **example("-40,-40,44"),
+            description="the three cuts x,y,z in MNI mm (all views through one point); overrides cut")]
         = None):
     """The trial's area activation at time ``t`` on the MRI template (the live and replay frame);
     for a trial still running, its newest streamed frame (``X-Fri-Source: running``)."""
