@@ -88,9 +88,45 @@ def dataset_description(run: dict, derivative: bool = False) -> dict:
            "Description": proto.get("description", ""),
            "HowToAcknowledge": "Simulated data; cite the sources of the protocol.",
            "Authors": ["fRI (simulated virtual subjects)"], "License": "CC0"}
+    out["FriProtocol"] = protocol_changes(run)
     if derivative:
         out["SourceDatasets"] = [{"URL": "../../"}]
     return out
+
+
+def protocol_changes(run: dict) -> dict:
+    """What the run changed of its protocol, for a reader of the dataset alone: the request's
+    overrides (lesion, connectome, seed, trials per condition) and, for a shipped protocol, every
+    field of the protocol as run that differs from the shipped one (``design.tr_s``,
+    ``conditions[1].lesion``: ``{"shipped", "run"}``); a protocol that is not shipped is in
+    ``derivatives/fri/protocol.json`` whole."""
+    from fri_app.service import protocol as protocol_mod
+
+    proto = run["protocol"]
+    out = {"Name": proto["name"], "Seed": run["seed"], "TrialsPerCondition": run["trials_per_condition"],
+           "Overrides": dict(run.get("overrides") or {}),
+           "Shipped": proto["name"] in protocol_mod.shipped_names()}
+    changed: dict = {}
+    if out["Shipped"]:
+        shipped = protocol_mod.load(proto["name"])
+        _diff(shipped, proto, "", changed)
+        for key, value in (("seed", run["seed"]), ("trials_per_condition", run["trials_per_condition"])):
+            if shipped.get(key) != value and key not in changed:
+                changed[key] = {"shipped": shipped.get(key), "run": value}
+    out["ChangedFromShipped"] = changed
+    return out
+
+
+def _diff(a, b, where: str, out: dict) -> None:
+    """Every place where ``b`` differs from ``a`` (dicts by key, equal-length lists by index)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            _diff(a.get(key), b.get(key), f"{where}.{key}" if where else str(key), out)
+    elif isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for i, (x, y) in enumerate(zip(a, b)):
+            _diff(x, y, f"{where}[{i}]", out)
+    elif a != b:
+        out[where] = {"shipped": a, "run": b}
 
 
 def readme(run: dict) -> str:
