@@ -79,6 +79,8 @@ def _open(app: FastAPI, settings: Settings, trial_fn: TrialFn | None, analysis_f
 
 def _close(app: FastAPI) -> None:
     app.state.scene.close()
+    if app.state.results.analysis_process is not None:  # an analysis in flight ends now (its run can be
+        app.state.results.analysis_process.close()      # resumed): the dispatcher is free to stop at once
     app.state.service.close()
     app.state.results.close()
 

@@ -7,8 +7,7 @@ from pathlib import Path
 from fastapi.testclient import TestClient
 
 from fri_app.api.app import create_app
-from tests.service_helpers import (analysis_dies_for_seed_1, analysis_out_of_memory_for_seed_2, tiny_protocol,
-                                   tiny_trial)
+from tests.service_helpers import analysis_dies_for_seed_1, analysis_out_of_memory_for_seed_2, tiny_protocol, tiny_trial
 
 REPO = Path(__file__).resolve().parents[2]
 
