@@ -1,6 +1,7 @@
 """A service that cannot wedge (issue #20): bad inputs, stranded runs, orphans, open routes.
 
     .venv/bin/python bench/bench_robust.py --json        # every part (~4-6 min on 2 shared cores)
+    .venv/bin/python bench/bench_robust.py --json --only orphans --kills 2
 
 Against real `fri serve` processes with the tiny trial (tests/service_helpers.py), a real SQLite
 store and real worker processes:
@@ -10,8 +11,8 @@ store and real worker processes:
    how many were tried, how many got a 5xx or no answer;
 2. runs stranded: 100 concurrent POST /api/runs with ``--max-queue 1``, then runs on a store
    whose budget (``--max-store-mb``) a run's analysis overflows — how many rows never end;
-3. orphans: processes of the server's session alive after ``kill -9`` of the server alone,
-   mid-run, over several kills;
+3. orphans: processes of the server's session alive 5 s after ``kill -9`` of the server alone,
+   mid-run, over several kills, and how long until none is left (up to 90 s);
 4. open routes: every operation of /openapi.json plus /docs, the dashboard and the WebSocket,
    without the token, on a server started with ``--token-file``.
 
@@ -144,7 +145,7 @@ def _session(sid: int) -> list[int]:
 
 
 def orphans(tmp: Path, kills: int = 4) -> dict:
-    left, children = [], []
+    left, children, gone_s = [], [], []
     for _ in range(kills):
         server = FriServer(tmp / "orphans", tiny=True, sleep_s=2, workers=2).start()
         httpx.post(server.url + "/api/runs", json={"protocol": QUICK}, timeout=60)
@@ -152,10 +153,15 @@ def orphans(tmp: Path, kills: int = 4) -> dict:
         children.append(len(_session(server.proc.pid)) - 1)
         os.kill(server.proc.pid, signal.SIGKILL)
         server.proc.wait()
+        t0 = time.monotonic()
         time.sleep(5.0)
         left.append(len(_session(server.proc.pid)))
+        while _session(server.proc.pid) and time.monotonic() - t0 < 90:  # how long the rest lives on
+            time.sleep(0.5)
+        gone_s.append(round(time.monotonic() - t0, 1) if not _session(server.proc.pid) else None)
         server.kill()  # whatever is left, before the next start
-    return {"kills": kills, "children_before": children, "orphans_after": left, "orphans_total": sum(left)}
+    return {"kills": kills, "children_before": children, "orphans_after": left, "orphans_total": sum(left),
+            "all_gone_after_s": gone_s}
 
 
 def open_routes(tmp: Path) -> dict:
@@ -192,14 +198,20 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--kills", type=int, default=4)
+    parser.add_argument("--only", choices=("bad_inputs", "open_routes", "orphans", "stranded"), default=None,
+                        help="measure one part only")
     args = parser.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="fri-bench-robust-"))
     out = {}
-    with FriServer(tmp / "bad", tiny=True, workers=1) as server:
-        out["bad_inputs"] = bad_requests(server.url)
-    out["open_routes"] = open_routes(tmp)
-    out["orphans"] = orphans(tmp, args.kills)
-    out.update(stranded_runs(tmp))
+    if args.only in (None, "bad_inputs"):
+        with FriServer(tmp / "bad", tiny=True, workers=1) as server:
+            out["bad_inputs"] = bad_requests(server.url)
+    if args.only in (None, "open_routes"):
+        out["open_routes"] = open_routes(tmp)
+    if args.only in (None, "orphans"):
+        out["orphans"] = orphans(tmp, args.kills)
+    if args.only in (None, "stranded"):
+        out.update(stranded_runs(tmp))
     print(json.dumps(out, indent=2) if args.json else out)
     return 0
 
