@@ -470,6 +470,24 @@ class ClusterRow(Open):
     area: Optional[str] = Field(None, description="the modelled area there, if any")
 
 
+class InteractionReply(BaseModel):
+    a: str
+    b: str
+    contrast: str
+    interaction: str = Field(description="what is tested: (contrast)[A] - (contrast)[B]")
+    paired: bool
+    test: str
+    dof: float = Field(description="n - 1 (paired) or the median Welch-Satterthwaite dof")
+    n_subjects: list[int]
+    thresholds: dict
+    rule: str = Field(description="the FDR rule in words, e.g. FDR q < 0.05 → |t(7)| > 5.1")
+    source: Literal["FDR rule", "threshold"]
+    threshold: Optional[float] = Field(None, description="the |t| the clusters are at (None: none passes the rule)")
+    clusters: list[ClusterRow]
+    n_clusters: int
+    peak_abs_t: float
+
+
 class MapInfo(BaseModel):
     map: str
     kind: str
@@ -581,6 +599,7 @@ class SceneInfo(BaseModel):
     frames: int
     source: SceneSource
     poses_sent: int = Field(0, description="pose updates sent to the viser clients since the server started")
+    view: Optional[dict] = Field(None, description="the view the buttons set last: workspace, side or eye")
     camera: Optional[dict[str, list[float]]] = Field(
         None, description="the view a browser opens on: position and look_at (world, metres)")
 
@@ -591,6 +610,20 @@ class SceneShow(BaseModel):
     run: str = Field(..., pattern=RUN_ID_PATTERN, description="run id")
     trial: int = Field(..., ge=0, le=100000, description="trial index in the run")
     t_s: float = Field(0.0, ge=-1e6, le=1e6, description="simulated time in the trial (s)")
+
+
+class SceneViewRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"view": "eye"}]})
+    view: Literal["workspace", "side", "eye"] = Field(
+        description="workspace: hand and object framed (drag to orbit); side: level, from the robot's "
+                    "left; eye: from the left eye camera, at its field of view")
+
+
+class SceneView(BaseModel):
+    kind: Literal["workspace", "side", "eye"]
+    position: list[float] = Field(description="the camera's position, world metres")
+    look_at: list[float]
+    fov_rad: float = Field(description="the vertical field of view")
 
 
 class SceneSeek(BaseModel):
