@@ -9,7 +9,7 @@ from typing import Annotated, Literal, Optional
 from fastapi import APIRouter, Query
 from fastapi.concurrency import run_in_threadpool
 
-from fri_app.api.deps import RUN_ID_PATTERN, ResultsDep, StoreDep
+from fri_app.api.deps import RUN_ID_PATTERN, ResultsDep, StoreDep, example
 from fri_app.api.middleware import png_response
 from fri_app.api.schemas import InteractionReply
 from fri_app.common.jsonable import to_jsonable
@@ -29,17 +29,20 @@ Pairing = Annotated[Literal[PAIRINGS], Query(
 TThreshold = Annotated[Optional[float], Query(ge=0, le=1e6, examples=[3.5],
                                               description="|t| for the clusters and the painting; "
                                                           "default: the FDR rule's")]
-StoredMapQuery = Annotated[str, Query(min_length=1, max_length=220,
+StoredMapQuery = Annotated[str, Query(min_length=1, max_length=220, **example("t:precision - power"),
                                       description="activation:<condition>, t:<contrast> or z:<contrast>")]
 
 
 @router.get("/slices.png", responses={200: {"content": {"image/png": {}}}})
-async def compare_slices(a: Annotated[str, Query(pattern=RUN_ID_PATTERN, description="run A")],
-                         b: Annotated[str, Query(pattern=RUN_ID_PATTERN, description="run B")],
-                         map: StoredMapQuery, results: ResultsDep, store: StoreDep, view: View = "ortho",
-                         cut: Annotated[Optional[float], Query(ge=-200, le=200)] = None,
-                         threshold: Annotated[float, Query(ge=0, le=1e6)] = 0.1,
-                         convention: Convention = "neurological"):
+async def compare_slices(a: Annotated[str, Query(pattern=RUN_ID_PATTERN, description="run A",
+                                                        **example("3f2a9c0d1e4b"))],
+                         b: Annotated[str, Query(pattern=RUN_ID_PATTERN, description="run B",
+                                                        **example("9b1c7e2a4d60"))],
+                         map: StoredMapQuery, results: ResultsDep, store: StoreDep,
+                         view: Annotated[View, Query(**example("ortho", "axial"))] = "ortho",
+                         cut: Annotated[Optional[float], Query(ge=-200, le=200, **example(40))] = None,
+                         threshold: Annotated[float, Query(ge=0, le=1e6, **example(0.1))] = 0.1,
+                         convention: Annotated[Convention, Query(**example("neurological"))] = "neurological"):
     """Run A's map minus run B's: the difference map of two runs (intact vs lesioned, two connectomes)."""
     check_map_name(map)
     store.get_run(a)
@@ -60,9 +63,9 @@ async def compare_interaction(a: RunA, b: RunB, contrast: ContrastQuery, store: 
 @router.get("/interaction.png", responses={200: {"content": {"image/png": {}}}})
 async def compare_interaction_png(a: RunA, b: RunB, contrast: ContrastQuery, store: StoreDep,
                                   pairing: Pairing = "auto", threshold: TThreshold = None,
-                                  view: View = "ortho",
+                                  view: Annotated[View, Query(**example("ortho", "axial"))] = "ortho",
                                   cut: Annotated[Optional[float], Query(ge=-200, le=200, examples=[0.0])] = None,
-                                  convention: Convention = "neurological"):
+                                  convention: Annotated[Convention, Query(**example("neurological"))] = "neurological"):
     """The interaction's t map (1 mm), painted where |t| passes ``threshold`` (the FDR rule's by
     default; nothing when no voxel passes it)."""
     return png_response(await run_in_threadpool(interaction_png, store, a, b, contrast, pairing, view, cut,

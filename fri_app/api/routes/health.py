@@ -8,14 +8,15 @@ import shutil
 from fastapi import APIRouter
 
 import fri_app
-from fri_app.api.deps import ServiceDep, SettingsDep, StoreDep
-from fri_app.api.schemas import Health
+from fri_app.api.deps import ResultsDep, ServiceDep, SettingsDep, StoreDep
+from fri_app.api.schemas import Health, StoreIntegrity
+from fri_app.service.store import wal_at_claim
 
 router = APIRouter(prefix="/api/health", tags=["health"])
 
 
 @router.get("", response_model=Health)
-def health(store: StoreDep, service: ServiceDep, settings: SettingsDep) -> Health:
+def health(store: StoreDep, service: ServiceDep, settings: SettingsDep, results: ResultsDep) -> Health:
     runs = service.health()
     problems = []
     if not runs["dispatcher_alive"]:
@@ -30,11 +31,15 @@ def health(store: StoreDep, service: ServiceDep, settings: SettingsDep) -> Healt
         problems.append(f"{free_mb:.0f} MB free on the data disk (below {settings.min_free_disk_mb:g} MB)")
     size_mb = store.size_bytes() / 1e6
     checks = {**runs, "store_writable": write_error is None, "free_disk_mb": round(free_mb, 1),
-              "store_mb": round(size_mb, 1), "max_store_mb": settings.max_store_mb}
+              "store_mb": round(size_mb, 1), "max_store_mb": settings.max_store_mb,
+              "retention": store.retention_rule() or None, "retention_deleted": len(store.retention_deleted),
+              "analysis_process": (results.analysis_process.health() if results.analysis_process is not None
+                                   else None)}
     return Health(
         status="degraded" if problems else "ok", problems=problems, checks=checks,
         version=fri_app.__version__, store=str(store.path.name),
         journal_mode=store.journal_mode(), executor=service.executor_info(),
         queue_length=service.queue_length(), max_queue=service.max_queue,
         interrupted_at_start=service.interrupted_at_start,
+        store_integrity=StoreIntegrity(**(wal_at_claim(store.data_dir) or {})),
     )
