@@ -63,9 +63,9 @@ def serve_analyses(conn, data_dir: str, max_bytes: int | None, parent_pid: int,
                    analyse_fn: AnalyseFn | None) -> None:
     """The analysis process: a run id in, ``{"ok": True}`` or ``{"ok": False, "kind", "error"}``
     out, until the pipe closes."""
-    from fri_app.service.runs.worker import die_with_parent
+    from fri_app.common.lifeline import die_with_parent
 
-    die_with_parent(parent_pid)
+    die_with_parent(parent_pid)  # before the imports below (fri_app.common.lifeline)
     _prefer_oom_kill()
     from fri_app.service.analysis import release_memory
     from fri_app.service.store import Store

@@ -70,7 +70,8 @@ def test_a_full_store_fails_runs_says_degraded_and_answers_507(tmp_path, fri_ser
     """A store budget a run's analysis overflows (as a full disk): the run ends ``failed``, health
     says degraded, new runs are refused with a JSON 507 until runs are deleted — and the
     dispatcher keeps going."""
-    server = fri_server(tmp_path, tiny=True, workers=1, args=("--max-store-mb", "12"))
+    # a quick run's trials and maps take ~1.5 MB of store: half a megabyte overflows in its analysis
+    server = fri_server(tmp_path, tiny=True, workers=1, args=("--max-store-mb", "0.5"))
     url = server.url
     run_id = httpx.post(url + "/api/runs", json={"protocol": QUICK}, timeout=60).json()["id"]
     st = _wait(url, run_id, lambda s: s["status"] in ENDED)

@@ -7,8 +7,9 @@ import os
 import threading
 
 from fri_app.common.errors import UserError
+from fri_app.common.lifeline import tie_then
 from fri_app.service.runs.live import LiveChannel
-from fri_app.service.runs.worker import RECORD_DT_S, TrialFn, execute_packed, init_worker, warm_up
+from fri_app.service.runs.worker import RECORD_DT_S, TrialFn, execute_packed, warm_up
 
 
 class ProcessExecutor:
@@ -37,8 +38,10 @@ class ProcessExecutor:
             if self._pool is None:
                 ctx = multiprocessing.get_context("spawn")
                 queue = self.live.queue if self.live is not None else None
-                self._pool = cf.ProcessPoolExecutor(max_workers=self.slots, mp_context=ctx,
-                                                    initializer=init_worker, initargs=(queue, os.getpid()))
+                # the tie to the server first, before the worker imports the service (lifeline)
+                self._pool = cf.ProcessPoolExecutor(
+                    max_workers=self.slots, mp_context=ctx, initializer=tie_then,
+                    initargs=(os.getpid(), "fri_app.service.runs.worker:init_worker", (queue, os.getpid())))
             return self._pool
 
     def submit(self, inputs: dict, trial_fn: TrialFn | None, live_tag: tuple[str, int] | None = None,

@@ -17,6 +17,7 @@ import traceback
 import zlib
 from typing import Any, Callable, TypedDict
 
+from fri_app.common.lifeline import die_with_parent
 from fri_app.service.runs.digest import NOT_DIGESTED, canonical
 
 TrialFn = Callable[..., dict]
@@ -52,23 +53,6 @@ def init_worker(live_queue, parent_pid: int | None = None) -> None:
     _live_queue = live_queue
     if live_queue is not None:
         live_queue.cancel_join_thread()  # at exit a worker never waits for frames nobody reads
-
-
-def die_with_parent(parent_pid: int) -> None:
-    """Have the kernel kill this worker when the server dies (Linux ``PR_SET_PDEATHSIG``), even by
-    ``kill -9``: a worker left behind would hold its memory and finish a trial nobody stores.
-    The signal follows the thread that started the worker (the dispatcher, or ``fri run``'s main
-    thread), both of which live as long as the pool they started."""
-    try:
-        import ctypes
-        import signal
-
-        PR_SET_PDEATHSIG = 1
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
-    except (OSError, AttributeError):  # not Linux: the pipe to the server closing still ends an idle worker
-        return
-    if os.getppid() != parent_pid:  # the server died before the signal was set
-        os._exit(1)
 
 
 class FrameSender:
