@@ -31,7 +31,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import optimize
 
 from fri_app.common.errors import UserError
 
@@ -91,6 +90,8 @@ def steady_state_bold(u: float, p: BalloonParams, efficacy: float = 1.0) -> floa
 
 def unit_efficacy(p: BalloonParams) -> float:
     """The input efficacy at which a sustained unit activation gives a plateau of 1."""
+    from scipy import optimize  # only here: its import costs ~0.4 CPU s
+
     return float(optimize.brentq(lambda e: steady_state_bold(1.0, p, e) - 1.0, 1e-6, 10.0,
                                  xtol=1e-12))
 

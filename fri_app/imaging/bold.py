@@ -18,9 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from fri_app.common.errors import UserError
+from fri_app.imaging.distributions import gamma_pdf
 
 HRF_PARAMS = {
     # delay, undershoot, dispersion, undershoot dispersion, ratio
@@ -79,11 +79,10 @@ def double_gamma_hrf(t_s, kind: str = "spm", shape: HRFShape | None = None) -> n
     reshapes it for one subject."""
     delay, under, disp, udisp, ratio = _canonical(kind) if shape is None else shape.params(kind)
     t = np.asarray(t_s, dtype=float)
-    h = stats.gamma.pdf(t, delay / disp, scale=disp) - ratio * stats.gamma.pdf(
-        t, under / udisp, scale=udisp)
+    h = gamma_pdf(t, delay / disp, scale=disp) - ratio * gamma_pdf(t, under / udisp, scale=udisp)
     fine = np.arange(0.0, HRF_LENGTH_S, 0.01)
-    peak = (stats.gamma.pdf(fine, delay / disp, scale=disp)
-            - ratio * stats.gamma.pdf(fine, under / udisp, scale=udisp)).max()
+    peak = (gamma_pdf(fine, delay / disp, scale=disp)
+            - ratio * gamma_pdf(fine, under / udisp, scale=udisp)).max()
     return h / peak
 
 
@@ -97,9 +96,35 @@ def convolve(neural: np.ndarray, dt_s: float = FINE_DT_S, kind: str = "spm",
     n = neural.shape[0]
     if neural.ndim == 1:
         return np.convolve(neural, kernel)[:n]
-    from scipy.signal import fftconvolve
+    return fft_convolve(neural, kernel)
 
-    return fftconvolve(neural, kernel[:, None], axes=0)[:n]
+
+def fft_convolve(signal: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """The first ``len(signal)`` samples of each column of ``signal`` (time first) convolved
+    with ``kernel``: ``scipy.signal.fftconvolve(signal, kernel[:, None], axes=0)[:n]`` to
+    rounding, without importing scipy.signal (~1 CPU s)."""
+    signal = np.asarray(signal, dtype=float)
+    kernel = np.asarray(kernel, dtype=float)
+    n = signal.shape[0]
+    size = _fast_length(n + kernel.size - 1)  # no wrap-around, and a length FFTs are quick at
+    kernel_f = np.fft.rfft(kernel, size).reshape((-1,) + (1,) * (signal.ndim - 1))
+    return np.fft.irfft(np.fft.rfft(signal, size, axis=0) * kernel_f, size, axis=0)[:n]
+
+
+def _fast_length(n: int) -> int:
+    """The smallest 2**i * 3**j * 5**k >= ``n``."""
+    best = 1 << max(0, int(n) - 1).bit_length()
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            p = p35
+            while p < n:
+                p *= 2
+            best = min(best, p)
+            p35 *= 3
+        p5 *= 5
+    return best
 
 
 def response(neural: np.ndarray, kind: str = "spm", dt_s: float = FINE_DT_S,

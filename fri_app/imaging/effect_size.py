@@ -14,9 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, stats
 
 from fri_app.common.errors import UserError
+from fri_app.imaging.distributions import nct_cdf, norm_isf, t_sf
 
 
 @dataclass(frozen=True)
@@ -43,17 +43,19 @@ def _delta_at(t: float, df: int, tail: float) -> float:
     bracketed on a grid first: scipy's noncentral t can return NaN far in its tails."""
     spread = 8.0 + abs(t)
     grid = np.linspace(t - spread, t + spread, 81)
-    values = stats.nct.cdf(t, df, grid) - tail
+    values = nct_cdf(t, df, grid) - tail
     ok = np.isfinite(values)
     above, below = ok & (values > 0), ok & (values < 0)
     if above.any() and below.any():
         i = int(np.nonzero(above)[0].max())
         j = int(np.nonzero(below[i:])[0].min()) + i
         if j == i + 1:
-            return float(optimize.brentq(lambda d: stats.nct.cdf(t, df, d) - tail,
+            from scipy import optimize  # only here: its import costs ~0.4 CPU s
+
+            return float(optimize.brentq(lambda d: nct_cdf(t, df, d) - tail,
                                          grid[i], grid[j], xtol=1e-10))
     # far tails (or a cdf scipy cannot evaluate): the normal approximation of the noncentral t
-    z = stats.norm.isf(tail)
+    z = norm_isf(tail)
     return float(t + z * np.sqrt(1.0 + t * t / (2.0 * df)))
 
 
@@ -97,6 +99,6 @@ def cohens_d(estimates, confidence: float = 0.95) -> EffectSize:
     else:
         d = mean / sd
         t = d * np.sqrt(n)
-        p = float(2 * stats.t.sf(abs(t), n - 1))
+        p = float(2 * t_sf(abs(t), n - 1))
     return EffectSize(float(d), d_interval(d, n, confidence), float(t), float(p), n, mean, sd,
                       confidence)

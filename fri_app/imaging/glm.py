@@ -1,12 +1,15 @@
-"""First-level GLM with nilearn's pieces, contrasts by name, thresholds and cluster tables.
+"""First-level GLM: design matrices, AR(1) fits, contrasts by name, thresholds, cluster tables.
 
-nilearn does the design matrix (``make_first_level_design_matrix``: the conditions convolved
-with the SPM HRF, cosine drifts), the fit (``run_glm`` with AR(1) noise) and the contrasts
-(``compute_contrast``). Written here: parsing contrast strings ("precision - power",
-"2*A - B - C") into weight vectors, a bias-corrected pooled AR(1) (see ``ar1_coefficients``),
-thresholds (uncorrected p, FDR, Bonferroni; cluster extent) and the cluster table. Tests check
-them against nilearn's ``run_glm``, ``FirstLevelModel`` and ``threshold_stats_img`` on shared
-data.
+The design matrix, the fit and the contrasts are nilearn's methods
+(``make_first_level_design_matrix``: the conditions convolved with the SPM or Glover HRF at 50x
+oversampling, cosine drifts; ``OLSModel``/``ARModel``; ``compute_contrast`` and its z scores;
+``fdr_threshold``), written here in numpy and ``scipy.special``: importing ``nilearn.glm`` loads
+scikit-learn, scipy.stats and pandas' plotting helpers, ~2 CPU s that a short ``fri run`` waited
+for after its trials (docs/benchmarks.md, "Throughput"), for ~150 lines of arithmetic. Tests check
+every piece against nilearn's own on shared data (tests/imaging/test_glm_nilearn.py: equal to
+1e-12). Also here: parsing contrast strings ("precision - power", "2*A - B - C") into weight
+vectors, a bias-corrected pooled AR(1) (see ``ar1_coefficients``), thresholds (uncorrected p,
+FDR, Bonferroni; cluster extent) and the cluster table.
 """
 from __future__ import annotations
 
@@ -66,10 +69,96 @@ def design_matrix(frame_times_s: np.ndarray, events: pd.DataFrame, hrf: str = "s
 
 
 def _build_design(times: np.ndarray, events: pd.DataFrame, hrf: str, high_pass_hz: float):
-    from nilearn.glm.first_level import make_first_level_design_matrix
+    """nilearn's ``make_first_level_design_matrix(times, events, hrf_model=hrf,
+    drift_model="cosine", high_pass=high_pass_hz)``: one column per condition (sorted by name),
+    the cosine drifts ``drift_1..``, then ``constant``; the index is the scan times."""
+    import pandas as pd
 
-    return make_first_level_design_matrix(times, events, hrf_model=hrf, drift_model="cosine",
-                                          high_pass=high_pass_hz)
+    if hrf not in ("spm", "glover"):
+        raise UserError(f"unknown HRF model {hrf!r} for the design matrix; use spm or glover")
+    # duplicated events (same condition, onset and duration) add their amplitudes, as nilearn's
+    ev = (events.assign(modulation=1.0)
+          .groupby(["trial_type", "onset", "duration"], sort=False)["modulation"].sum().reset_index())
+    trial_type = ev["trial_type"].to_numpy()
+    onset, duration, amplitude = (ev[c].to_numpy(dtype=float) for c in ("onset", "duration", "modulation"))
+    names = [str(c) for c in np.unique(trial_type)]
+    columns = [_regressor(times, onset[trial_type == c], duration[trial_type == c],
+                          amplitude[trial_type == c], hrf) for c in names]
+    drift = _cosine_drift(high_pass_hz, times)
+    names += [f"drift_{k}" for k in range(1, drift.shape[1])] + ["constant"]
+    matrix = _full_rank(np.hstack([np.column_stack(columns), drift]) if columns else drift)
+    return pd.DataFrame(matrix, columns=names, index=times)
+
+
+OVERSAMPLING = 50  # nilearn's: the HRF convolution runs at TR / 50
+MIN_ONSET_S = -24.0  # nilearn's: events from 24 s before the first scan count
+
+
+def _regressor(frame_times, onsets, durations, amplitudes, hrf: str) -> np.ndarray:
+    """One condition's regressor at the scan times (nilearn's ``compute_regressor``)."""
+    n = frame_times.size
+    lo, hi = float(frame_times.min()), float(frame_times.max())
+    n_high = (n - 1) * 1.0 / (hi - lo) * (hi * (1 + 1.0 / (n - 1)) - lo - MIN_ONSET_S) * OVERSAMPLING + 1
+    times_high = np.linspace(lo + MIN_ONSET_S, hi * (1 + 1.0 / (n - 1)), np.rint(n_high).astype(int))
+    last = len(times_high) - 1
+    boxcar = np.zeros_like(times_high)
+    t_on = np.minimum(np.searchsorted(times_high, onsets), last)
+    for t, v in zip(t_on, amplitudes):
+        boxcar[t] += v
+    t_off = np.minimum(np.searchsorted(times_high, onsets + durations), last)
+    t_off = np.where((t_off < last) & (t_off == t_on), t_off + 1, t_off)  # a zero duration: one step
+    for t, v in zip(t_off, amplitudes):
+        boxcar[t] -= v
+    boxcar = np.cumsum(boxcar)
+    tr = float(np.min(np.diff(frame_times)))
+    convolved = np.convolve(boxcar, _hrf_kernel(tr, hrf))[: boxcar.size]
+    # linear interpolation to the scan times as scipy's interp1d computes it (nilearn's), so the
+    # columns are the same bit for bit
+    hi_idx = np.clip(np.searchsorted(times_high, frame_times), 1, last)
+    lo_idx = hi_idx - 1
+    slope = (convolved[hi_idx] - convolved[lo_idx]) / (times_high[hi_idx] - times_high[lo_idx])
+    return slope * (frame_times - times_high[lo_idx]) + convolved[lo_idx]
+
+
+# nilearn's double gammas: (delay, undershoot, dispersion, undershoot dispersion, ratio)
+_KERNELS = {"spm": (6.0, 16.0, 1.0, 1.0, 0.167), "glover": (6.0, 12.0, 0.9, 0.9, 0.48)}
+
+
+def _hrf_kernel(tr: float, hrf: str, length_s: float = 32.0) -> np.ndarray:
+    """nilearn's ``spm_hrf`` / ``glover_hrf`` at TR / 50, summing to 1."""
+    from fri_app.imaging.distributions import gamma_pdf
+
+    delay, under, disp, udisp, ratio = _KERNELS[hrf]
+    dt = tr / OVERSAMPLING
+    t = np.linspace(0, length_s, np.rint(float(length_s) / dt).astype(int))
+    h = gamma_pdf(t, delay / disp, loc=dt, scale=disp) - ratio * gamma_pdf(t, under / udisp, loc=dt, scale=udisp)
+    return h / h.sum()
+
+
+def _cosine_drift(high_pass_hz: float, frame_times: np.ndarray) -> np.ndarray:
+    """nilearn's ``create_cosine_drift``: the DCT basis below ``high_pass_hz``, then a constant."""
+    n = len(frame_times)
+    steps = np.arange(n)
+    dt = (frame_times[-1] - frame_times[0]) / (n - 1)
+    order = np.minimum(n - 1, int(np.floor(2 * n * high_pass_hz * dt)))
+    drift = np.zeros((n, order + 1))
+    normalizer = np.sqrt(2.0 / n)
+    for k in range(1, order + 1):
+        drift[:, k - 1] = normalizer * np.cos((np.pi / n) * (steps + 0.5) * k)
+    drift[:, -1] = 1.0
+    return drift
+
+
+def _full_rank(X: np.ndarray, cmax: float = 1e15) -> np.ndarray:
+    """nilearn's ``full_rank``: a design whose condition number is >= ``cmax`` has its singular
+    values lifted until it is not."""
+    from scipy import linalg
+
+    U, s, V = linalg.svd(X, full_matrices=False)
+    if s.max() / s.min() < cmax:
+        return X
+    lda = (s.max() - cmax * s.min()) / (cmax - 1)
+    return np.dot(U, np.dot(np.diag(s + lda), V))
 
 
 def parse_contrast(expr: str, conditions) -> dict[str, float]:
@@ -174,9 +263,50 @@ def _ar1_bias_table(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return expected, grid
 
 
+class Regression:
+    """One least-squares fit of ``Y`` (scans x voxels) on design ``X`` after AR(1) prewhitening
+    with coefficient ``rho`` (0: ordinary least squares): nilearn's ``OLSModel``/``ARModel``
+    ``.fit`` and the attributes its ``RegressionResults`` give a t contrast."""
+
+    def __init__(self, X: np.ndarray, Y: np.ndarray, rho: float = 0.0) -> None:
+        from scipy import linalg
+
+        wX, wY = _whiten(X, rho), _whiten(Y, rho)
+        calc_beta = linalg.pinv(wX)
+        self.cov = np.dot(calc_beta, np.transpose(calc_beta))  # normalized_cov_beta
+        self.theta = np.dot(calc_beta, wY)
+        wresid = wY - np.dot(wX, self.theta)
+        self.dispersion = np.sum(wresid**2, 0) / (wX.shape[0] - wX.shape[1])
+        eps = np.abs(X).sum() * np.finfo(np.float64).eps
+        self.df_residuals = wX.shape[0] - np.linalg.matrix_rank(X, eps)
+        self._X, self._Y = X, Y
+
+    @property
+    def residuals(self) -> np.ndarray:
+        """Y - X beta (not whitened)."""
+        return self._Y - np.dot(self._X, self.theta)
+
+    def t_contrast(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(effect, variance) per voxel of the contrast row ``c`` (as nilearn's ``Tcontrast``:
+        the variance is its sd squared)."""
+        c = np.atleast_2d(c)
+        effect = np.dot(c, self.theta)
+        sd = np.sqrt(np.dot(c, np.dot(self.cov, np.transpose(c)))[:, :, np.newaxis] * self.dispersion)
+        return np.squeeze(effect), np.squeeze(sd) ** 2
+
+
+def _whiten(A: np.ndarray, rho: float) -> np.ndarray:
+    A = np.asarray(A, np.float64)
+    if rho == 0.0:
+        return A
+    out = A.copy()
+    out[1:] = out[1:] - rho * A[:-1]
+    return out
+
+
 def fit(Y: np.ndarray, design: pd.DataFrame, conditions, noise_model: str = "ar1",
         bias_correct: bool = True, pool: str = "global", bins: int = 100) -> Fit:
-    """Voxel-wise GLM with nilearn's OLSModel / ARModel.
+    """Voxel-wise GLM, as nilearn's ``run_glm``.
 
     noise_model "ar1": AR(1) prewhitening. ``pool="voxel"`` uses each voxel's own AR(1)
     estimate binned to 1/bins (nilearn's run_glm; with bias_correct=False it *is* run_glm);
@@ -184,11 +314,9 @@ def fit(Y: np.ndarray, design: pd.DataFrame, conditions, noise_model: str = "ar1
     AR(1): per-voxel estimates from ~100 scans are so noisy that prewhitening with them
     inflates t (AR(1) 0.3 noise, 84 scans: z sd 1.04 per voxel vs 1.00 pooled).
     """
-    from nilearn.glm.regression import ARModel, OLSModel
-
     X = np.asarray(design.values, dtype=float)
     Y = np.asarray(Y, dtype=float)
-    ols = OLSModel(X).fit(Y)
+    ols = Regression(X, Y)
     if noise_model == "ols":
         return Fit(np.zeros(Y.shape[1]), {0.0: ols}, design, list(conditions))
     if noise_model != "ar1":
@@ -204,11 +332,15 @@ def fit(Y: np.ndarray, design: pd.DataFrame, conditions, noise_model: str = "ar1
     names = np.array([str(v) for v in values])  # nilearn's labels: str of each voxel's AR(1)
     labels = names[which.ravel()]
     if values.size == 1:  # pooled: one model for every voxel, no column selection (a copy of Y)
-        return Fit(labels, {names[0]: ARModel(X, values[0]).fit(Y)}, design, list(conditions), rho)
+        return Fit(labels, {names[0]: Regression(X, Y, values[0])}, design, list(conditions), rho)
     results = {}
     for k, value in enumerate(values):
-        results[names[k]] = ARModel(X, value).fit(Y[:, which.ravel() == k])
+        results[names[k]] = Regression(X, Y[:, which.ravel() == k], value)
     return Fit(labels, results, design, list(conditions), rho)
+
+
+TINY = 1e-50  # nilearn's: the smallest variance a t divides by
+DOF_MAX = 1e10  # nilearn's: the largest degrees of freedom its p values use
 
 
 class ContrastMaps:
@@ -218,28 +350,41 @@ class ContrastMaps:
     levels need only the subjects' effects, and Student's t survival function and CDF over a
     whole brain are the costliest part of a contrast (~20 ms each per 50 000 voxels)."""
 
-    def __init__(self, name: str, con) -> None:
+    def __init__(self, name: str, effect: np.ndarray, variance: np.ndarray, dof: float) -> None:
         self.name = name
-        self._con = con
-        self.effect = np.asarray(con.effect_size()).ravel()
-        self._z = self._p = None
+        self.effect = np.asarray(effect).ravel()
+        self.variance = np.asarray(variance).ravel()
+        self.dof = float(dof)
+        self._t = self._z = self._p = None
 
     @property
     def t(self) -> np.ndarray:
-        return np.asarray(self._con.stat_ if self._con.stat_ is not None else self._con.stat())
-
-    @property
-    def z(self) -> np.ndarray:
-        if self._z is None:
-            self._z = np.asarray(self._con.z_score())
-        return self._z
+        if self._t is None:
+            self._t = self.effect / np.sqrt(np.maximum(self.variance, TINY))
+        return self._t
 
     @property
     def p(self) -> np.ndarray:
-        if self._p is None:  # z_score computed it on the way: the same values
-            self._p = np.asarray(self._con.p_value_ if self._con.p_value_ is not None
-                                 else self._con.p_value())
+        if self._p is None:
+            from fri_app.imaging.distributions import t_sf
+
+            self._p = t_sf(self.t, min(self.dof, DOF_MAX))
         return self._p
+
+    @property
+    def z(self) -> np.ndarray:
+        """nilearn's ``z_score``: from the upper tail where it is the smaller one, else the lower."""
+        if self._z is None:
+            from fri_app.imaging.distributions import norm_isf, norm_ppf, t_cdf
+
+            z_sf = norm_isf(np.clip(self.p, 1.0e-300, 1.0 - 1.0e-16))
+            lower = z_sf < 0
+            z = z_sf.copy()
+            if lower.any():
+                below = np.clip(t_cdf(self.t[lower], min(self.dof, DOF_MAX)), 1.0e-300, 1.0 - 1.0e-16)
+                z[lower] = norm_ppf(below)
+            self._z = z
+        return self._z
 
     @property
     def p_two_sided(self) -> np.ndarray:
@@ -247,10 +392,14 @@ class ContrastMaps:
 
 
 def contrast(glm: Fit, expr: str) -> ContrastMaps:
-    from nilearn.glm.contrasts import compute_contrast
-
+    """The t contrast ``expr`` of a fit (nilearn's ``compute_contrast(..., stat_type="t")``)."""
     vec = contrast_vector(expr, glm.design.columns, glm.conditions)
-    return ContrastMaps(expr, compute_contrast(glm.labels, glm.results, vec, stat_type="t"))
+    effect = np.zeros(glm.labels.size)
+    variance = np.zeros(glm.labels.size)
+    for label, reg in glm.results.items():
+        here = glm.labels == label
+        effect[here], variance[here] = reg.t_contrast(vec)
+    return ContrastMaps(expr, effect, variance, reg.df_residuals)
 
 
 def z_threshold(z: np.ndarray, p_value: float = 0.001, correction: str = "none",
@@ -258,23 +407,33 @@ def z_threshold(z: np.ndarray, p_value: float = 0.001, correction: str = "none",
     """The |z| above which a voxel is significant, as nilearn's ``threshold_stats_img``:
     correction "none" (height_control "fpr") at ``p_value``, "fdr" (Benjamini-Hochberg) or
     "bonferroni" at ``alpha``; two-sided halves the level and tests |z|."""
-    from scipy import stats
+    from fri_app.imaging.distributions import norm_isf
 
     if correction == "none":
         if not (0 < p_value < 1):
             raise UserError("p threshold must be in (0, 1)")
-        return float(stats.norm.isf(p_value / 2 if two_sided else p_value))
+        return float(norm_isf(p_value / 2 if two_sided else p_value))
     if not (0 < alpha < 1):
         raise UserError(f"{correction} alpha must be in (0, 1)")
     level = alpha / 2 if two_sided else alpha
     values = np.abs(np.asarray(z, float)) if two_sided else np.asarray(z, float)
     if correction == "fdr":
-        from nilearn.glm import fdr_threshold
-
-        return float(fdr_threshold(values, level))
+        return fdr_threshold(values, level)
     if correction == "bonferroni":
-        return float(stats.norm.isf(level / values.size))
+        return float(norm_isf(level / values.size))
     raise UserError(f"unknown correction {correction!r}; use none, fdr or bonferroni")
+
+
+def fdr_threshold(z: np.ndarray, alpha: float) -> float:
+    """nilearn's ``fdr_threshold``: the Benjamini-Hochberg threshold of the z values at ``alpha``
+    (inf when none passes)."""
+    from fri_app.imaging.distributions import norm_sf
+
+    z_sorted = -np.sort(-np.asarray(z, float))
+    p = norm_sf(z_sorted)
+    n = len(p)
+    passing = p < alpha * np.linspace(1 / n, 1, n)
+    return float(z_sorted[passing][-1] - 1.0e-12) if passing.any() else float("inf")
 
 
 def clusters(z_vol: np.ndarray, threshold: float, min_voxels: int = 1, two_sided: bool = True

@@ -370,8 +370,17 @@ def _upsample_axis(src: np.ndarray, axis: int, scale: float, offset: float, n_ou
     shape = [1] * src.ndim
     shape[axis] = n_out
     w = w.reshape(shape)
-    out = np.take(src, i0, axis=axis) * (1 - w) + np.take(src, i1, axis=axis) * w
-    return out * inside.reshape(shape)
+    # src[i0] * (1 - w) + src[i1] * w, zero outside, computed in place: the same operations in
+    # the same order, with two arrays of the output's size allocated instead of five (a 1 mm map
+    # is 35 MB: its allocations and first touches cost as much as the arithmetic)
+    out = np.take(src, i0, axis=axis)
+    out *= 1 - w
+    upper = np.take(src, i1, axis=axis)
+    upper *= w
+    out += upper
+    del upper
+    out *= inside.reshape(shape)
+    return out
 
 
 def to_template_grid(data: np.ndarray, affine: np.ndarray, order: int = 1) -> np.ndarray:

@@ -23,10 +23,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
 
 from fri_app.common.errors import UserError
 from fri_app.imaging import locations
+from fri_app.imaging.distributions import t_isf
 from fri_app.imaging.effect_size import EffectSize, cohens_d
 
 DEFAULT_N_SUBJECTS = tuple(range(4, 41))
@@ -253,7 +253,7 @@ def power_curve(mean, variance, n_subjects=DEFAULT_N_SUBJECTS, alpha: float = 0.
         raise UserError("power: simulate at least 10 studies")
     rng = np.random.default_rng([int(seed), 0x90E7])
     t = simulated_t(mean, variance, ns, int(k_studies), rng)
-    crit = stats.t.isf(alpha / 2, np.array(ns) - 1)[:, None]
+    crit = t_isf(alpha / 2, np.array(ns) - 1)[:, None]
     hits = ((np.abs(t) if sign == 0 else sign * t) > crit).mean(axis=1)
     se = np.sqrt(hits * (1 - hits) / int(k_studies))
     increasing = sign == 0 or sign * float(mean.mean()) >= 0
@@ -267,6 +267,8 @@ def simulated_t2_p(mean, covariance, n_subjects, k_studies: int, rng: np.random.
     each drawn subject's p contrast estimates are its noise-free ones plus scan noise of its own
     covariance (common random numbers across N, as :func:`simulated_t`). A study of N <= p
     subjects cannot run the test: p = 1."""
+    from scipy import stats  # only here: its import costs ~1.2 CPU s
+
     mean = np.asarray(mean, float)
     cov = np.asarray(covariance, float)
     s_count, p = mean.shape

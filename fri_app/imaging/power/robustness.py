@@ -13,8 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
+from fri_app.imaging.distributions import t_sf
 from fri_app.imaging.power.curves import (
     DEFAULT_STUDIES,
     Finding,
@@ -83,7 +83,7 @@ def robustness(estimates, finding: Finding, n_subjects=ROBUSTNESS_SUBJECTS, tsnr
             est = estimates.at_noise(100.0 / float(level))
             mean, variance = est.select(finding.contrast, finding.key)
             t = float(simulated_t(mean, variance, [n], 1, rng, z=z, idx=idx)[0, 0])
-            p = float(2 * stats.t.sf(abs(t), n - 1))
+            p = float(2 * t_sf(abs(t), n - 1))
             power = power_curve(mean, variance, [n], finding.alpha, finding.sign, k_studies, seed)
             cells.append({"n_subjects": n, "tsnr": float(level), "t": round(t, 4), "p": p,
                           "reproduced": bool(finding.reproduced(t, p)),

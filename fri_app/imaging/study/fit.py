@@ -9,6 +9,7 @@ import numpy as np
 
 from fri_app.common.errors import UserError
 from fri_app.imaging import glm, locations, paint, template, transforms
+from fri_app.imaging.distributions import norm_isf, norm_sf, t_cdf, t_isf, t_sf
 from fri_app.imaging.docs import fill_doc
 from fri_app.imaging.study.design import Run, build_run, check_design, model_hrf
 from fri_app.imaging.study.result import StudyResult
@@ -19,15 +20,13 @@ AREA_MIN_PROFILE = 0.05
 
 def one_sample(effects: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Random-effects one-sample t over subjects (axis 0): t, z, one-sided p, mean effect."""
-    from scipy import stats
-
     n = effects.shape[0]
     mean = effects.mean(axis=0)
     sem = effects.std(axis=0, ddof=1) / np.sqrt(n)
     t = np.where(sem > 0, mean / np.where(sem > 0, sem, 1.0), 0.0)
-    p = stats.t.sf(t, n - 1)
-    z = np.where(t >= 0, stats.norm.isf(np.clip(p, 1e-300, 1.0)),
-                 -stats.norm.isf(np.clip(stats.t.cdf(t, n - 1), 1e-300, 1.0)))
+    p = t_sf(t, n - 1)
+    z = np.where(t >= 0, norm_isf(np.clip(p, 1e-300, 1.0)),
+                 -norm_isf(np.clip(t_cdf(t, n - 1), 1e-300, 1.0)))
     return t, z, p, mean
 
 
@@ -126,10 +125,8 @@ def _contrast_stats(fits: Fits, expr: str, X, n_subjects: int) -> _ContrastStats
 def _thresholds(st: _ContrastStats, n_subjects: int, p_threshold: float, correction: str,
                 fdr_alpha: float, cluster_min_voxels: int) -> dict:
     """The z threshold and its t equivalent (at the contrast's dof), with how they were chosen."""
-    from scipy import stats
-
     zthr = glm.z_threshold(st.voxel_z, p_threshold, correction, fdr_alpha)
-    tthr = float(stats.t.isf(stats.norm.sf(zthr), st.dof)) if np.isfinite(zthr) else zthr
+    tthr = float(t_isf(norm_sf(zthr), st.dof)) if np.isfinite(zthr) else zthr
     return {"z": zthr, "t": tthr, "dof": int(st.dof),
             "p": p_threshold if correction == "none" else None,
             "correction": correction, "fdr_alpha": fdr_alpha
@@ -325,11 +322,18 @@ def one_blas_thread():
 
 
 def warm(design: dict | None = None) -> None:
-    """Load in this process what :func:`analyse` loads on first use besides its trials: nilearn's
-    design-matrix builder (its import ~1-2 s), the template with its brain mask and the design's
-    study grid (~1 s), and the atlas maps the areas' profiles read; each is kept, so the analysis
-    that follows finds them ready. ``fri run`` calls it while its trials run (in other processes)."""
-    from nilearn.glm.first_level import make_first_level_design_matrix  # noqa: F401
+    """Load in this process what :func:`analyse` and the export load on first use besides its
+    trials: the libraries they import when they first need them (pandas for the events and design
+    matrices, scipy's linear algebra for the fits, threadpoolctl, the slices' renderer and the
+    gzip of the .nii.gz files), the template with its brain mask and the design's study grid, and
+    the atlas maps the areas' profiles read; each is kept, so the analysis that follows finds them
+    ready. ``fri run`` calls it while its trials run (in other processes)."""
+    import pandas  # noqa: F401
+    import scipy.linalg  # noqa: F401
+    import threadpoolctl  # noqa: F401
+    from isal import igzip  # noqa: F401
+
+    from fri_app.imaging import render  # noqa: F401
 
     template.grid(int(check_design(design)["voxel_mm"]))
     template.grid(1)  # the activation maps and the stat maps are drawn at 1 mm

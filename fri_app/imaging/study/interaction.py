@@ -21,6 +21,7 @@ import numpy as np
 
 from fri_app.common.errors import UserError
 from fri_app.imaging import glm, locations, template
+from fri_app.imaging.distributions import norm_isf, norm_sf, t_cdf, t_isf, t_sf
 from fri_app.imaging.study import fit
 
 
@@ -76,11 +77,9 @@ class _Where:
 
 
 def _t_to_z(t: np.ndarray, dof) -> np.ndarray:
-    from scipy import stats
-
-    p_up = stats.t.sf(t, dof)
-    return np.where(t >= 0, stats.norm.isf(np.clip(p_up, 1e-300, 1.0)),
-                    -stats.norm.isf(np.clip(stats.t.cdf(t, dof), 1e-300, 1.0)))
+    p_up = t_sf(t, dof)
+    return np.where(t >= 0, norm_isf(np.clip(p_up, 1e-300, 1.0)),
+                    -norm_isf(np.clip(t_cdf(t, dof), 1e-300, 1.0)))
 
 
 def paired_t(diff: np.ndarray) -> tuple[np.ndarray, float]:
@@ -133,9 +132,7 @@ def interaction(one: SubjectEffects, two: SubjectEffects, paired: bool,
     z = _t_to_z(t, dof_vox)
     vol = lambda values: _volume(values, one.mask)  # noqa: E731
     zthr = glm.z_threshold(z, p_threshold, correction, fdr_alpha)
-    from scipy import stats
-
-    tthr = float(stats.t.isf(stats.norm.sf(zthr), dof_report)) if np.isfinite(zthr) else zthr
+    tthr = float(t_isf(norm_sf(zthr), dof_report)) if np.isfinite(zthr) else zthr
     thresholds = {"z": zthr, "t": tthr, "dof": dof_report, "correction": correction,
                   "fdr_alpha": fdr_alpha if correction == "fdr" else None,
                   "p": p_threshold if correction == "none" else None,
@@ -154,9 +151,7 @@ def interaction(one: SubjectEffects, two: SubjectEffects, paired: bool,
 
 def clusters_at(inter: Interaction, t_threshold: float, where: _Where) -> list[dict]:
     """The interaction's clusters where |t| exceeds ``t_threshold`` (at the reported dof)."""
-    from scipy import stats
-
-    zthr = float(stats.norm.isf(stats.t.sf(t_threshold, inter.dof)))
+    zthr = float(norm_isf(t_sf(t_threshold, inter.dof)))
     return fit.cluster_table(inter.z, inter.t, zthr, inter.thresholds["cluster_min_voxels"], where)
 
 
