@@ -39,6 +39,7 @@ def register(sub) -> None:
 
 def _run(args) -> int:
     import sys
+    import threading
 
     from fri_app.cli.main import emit_json
     from fri_app.service import protocol as protocol_mod
@@ -46,24 +47,32 @@ def _run(args) -> int:
     from fri_app.service.settings import load_settings
 
     settings = load_settings(workers=args.workers, dask=args.dask)
-    proto = protocol_mod.load(args.protocol)  # validated
     trial_fn = getattr(args, "trial_fn", None)
-    # The workers start first: their spawn and imports (MuJoCo, the brain) overlap this
-    # process's imports of the run, the store and the analysis.
+    # The workers start first, from a thread: the fork server imports MuJoCo and the brain before
+    # it forks them (~0.4 s), and meanwhile this thread validates the protocol and starts the
+    # analysis's warm-up, whose imports run beside the workers' start and then their trials.
     executor = make_executor(settings.workers, settings.dask)
+    starting = threading.Thread(target=getattr(executor, "warm", lambda fn: None), args=(trial_fn,),
+                                name="fri-start-workers", daemon=True)
+    starting.start()
+    warmup = None
     try:
-        if hasattr(executor, "warm"):
-            executor.warm(trial_fn)
+        proto = protocol_mod.load(args.protocol)  # validated
+        from fri_app.service.runs.headless import AnalysisWarmup, run_protocol
+
+        warmup = AnalysisWarmup(proto).start()
         for line in protocol_mod.design_warnings(proto, args.trials_per_condition):
             print(f"fri run: warning: {line}", file=sys.stderr)
-        from fri_app.service.runs.headless import run_protocol
-
         summary = run_protocol(args.protocol, args.out, settings, seed=args.seed,
                                trials_per_condition=args.trials_per_condition, progress=True,
                                trial_fn=trial_fn, name=args.name, note=args.note,
-                               lesion=args.lesion, connectome=args.connectome, executor=executor)
-    except BaseException:  # e.g. the store locked by another fri: no worker is left warming up
+                               lesion=args.lesion, connectome=args.connectome, executor=executor,
+                               warmup=warmup)
+    except BaseException:  # a bad protocol, the store locked by another fri: no worker is left
+        starting.join()
         executor.shutdown(kill=True)
+        if warmup is not None:
+            warmup.finish(wait=False)
         raise
     if args.json:
         emit_json(summary)

@@ -28,14 +28,16 @@ log = logging.getLogger("fri.run")
 def run_protocol(ref, out_dir, settings: Settings | None = None, seed: int | None = None,
                  trials_per_condition: int | None = None, progress: bool = False,
                  trial_fn: TrialFn | None = None, name: str | None = None, note: str | None = None,
-                 lesion: str | None = None, connectome: str | None = None, executor=None) -> dict:
+                 lesion: str | None = None, connectome: str | None = None, executor=None,
+                 warmup: AnalysisWarmup | None = None) -> dict:
     """Run a protocol in the foreground; write the export files into ``out_dir``; the summary.
 
     The store lives in ``out_dir/.fri``: the same command after a kill resumes the unfinished run.
     ``lesion``/``connectome`` apply to every condition; ``name`` and ``note`` go into report.md.
     ``executor``: where the trials run (``make_executor``), when the caller started it early so
     that its workers' start-up overlaps the caller's own; shut down once the analysis is done (its
-    workers draw the subjects' noise meanwhile).
+    workers draw the subjects' noise meanwhile). ``warmup``: the analysis's warm-up, when the
+    caller started it before the workers (``AnalysisWarmup``).
     """
     out_dir = Path(out_dir)
     proto, overrides = with_overrides(protocol_mod.load(ref), seed, trials_per_condition, lesion, connectome)
@@ -60,21 +62,11 @@ def run_protocol(ref, out_dir, settings: Settings | None = None, seed: int | Non
     if executor is None:
         executor = make_executor(settings.workers, settings.dask)
     heard = _Heard(bar)
-    # The analysis's imports and anatomy load in this process while the trials run in the workers,
-    # without the cyclic collector: its passes over the growing heap of loaded modules cost ~12 %
-    # of those imports' CPU (2.8 s instead of 3.2 s measured), and this warm-up is what a short
-    # run waits for after its trials. The loaded modules are then frozen out of its later passes.
-    collecting = gc.isenabled()
-    gc.disable()
-    warming = threading.Thread(target=_warm_analysis, args=(proto,), name="fri-warm-analysis", daemon=True)
-    warming.start()
+    warmup = warmup or AnalysisWarmup(proto).start()
     try:
         _trials(store, run_id, executor, trial_fn, heard, settings)
-        warming.join()
-        gc.freeze()
     finally:
-        if collecting:
-            gc.enable()
+        warmup.finish()
     steps = None
     if progress:
         from tqdm import tqdm
@@ -146,12 +138,44 @@ class _Heard:
             self.bar.update(1)
 
 
-def _warm_analysis(proto: dict) -> None:
-    """``analysis.warm`` in a thread: what fails here is the analysis's to report when it runs."""
-    try:
-        analysis_mod.warm(proto)
-    except Exception:  # noqa: BLE001 — the analysis after the trials raises it where it belongs
-        log.debug("warming the analysis failed", exc_info=True)
+class AnalysisWarmup:
+    """The analysis's imports and anatomy (``analysis.warm``) loaded in a thread of this process
+    while the trials run in the workers: it is what a short run waits for after its trials.
+
+    Started before the workers, it also has the core that the fork server's start leaves idle
+    (this process waits for the server to import the trial's modules). It runs without the cyclic
+    collector: its passes over the growing heap of loaded modules cost ~12 % of those imports' CPU
+    (2.8 s instead of 3.2 s measured); :meth:`finish` freezes the loaded modules out of its later
+    passes. What fails here is the analysis's to report when it runs.
+    """
+
+    def __init__(self, proto: dict) -> None:
+        self._thread = threading.Thread(target=self._warm, args=(proto,), name="fri-warm-analysis",
+                                        daemon=True)
+        self._collecting = gc.isenabled()
+
+    def start(self) -> AnalysisWarmup:
+        gc.disable()
+        self._thread.start()
+        return self
+
+    def finish(self, wait: bool = True) -> None:
+        """Wait for the warm-up (unless the run failed: then the process needs none of it);
+        the collector as it was."""
+        try:
+            if wait:
+                self._thread.join()
+                gc.freeze()
+        finally:
+            if self._collecting:
+                gc.enable()
+
+    @staticmethod
+    def _warm(proto: dict) -> None:
+        try:
+            analysis_mod.warm(proto)
+        except Exception:  # noqa: BLE001 — the analysis after the trials raises it where it belongs
+            log.debug("warming the analysis failed", exc_info=True)
 
 
 def _same_run(store: Store, proto: dict, seed: int, tpc: int) -> str | None:
