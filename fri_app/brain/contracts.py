@@ -368,6 +368,12 @@ def _adapter(kind: Any) -> Any:
     return TypeAdapter(kind)
 
 
+def warm_validators() -> None:
+    """Build the trial result's validator now (pydantic's import and its schema, ~0.1 CPU s), in a
+    process that validates results later: a trial worker's fork server does it once for all."""
+    _adapter(TrialResult)
+
+
 def _validate(kind: Any, obj: Any, what: str) -> Any:
     from pydantic import ValidationError
 

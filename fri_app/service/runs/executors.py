@@ -12,8 +12,9 @@ from fri_app.service.runs.live import LiveChannel
 from fri_app.service.runs.worker import RECORD_DT_S, WARM_MODULES, TrialFn, execute_packed, warm_up
 
 # What the fork server imports before it forks a worker: the worker's module and what the
-# closed-loop trial imports (no GL context is made until a trial renders, in the worker).
-WORKER_PRELOAD = ("fri_app.service.runs.worker", *WARM_MODULES)
+# closed-loop trial imports, readied by ``preload`` (no GL context is made until a trial renders,
+# in the worker).
+WORKER_PRELOAD = ("fri_app.service.runs.worker", "fri_app.service.runs.preload", *WARM_MODULES)
 
 
 class ProcessExecutor:

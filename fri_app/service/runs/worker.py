@@ -33,12 +33,15 @@ PACK_LEVEL = 3
 # µs to build and ~30 µs to queue).
 LIVE_FPS = 100.0
 
-# Modules the closed-loop trial imports only when it runs (MuJoCo and its GL bindings, the body,
-# the brain, the trial's contract, which brings pydantic): ~0.8 CPU s of a worker's first trial.
-# The process pool's fork server imports them once and every worker it forks starts with them
+# Modules the closed-loop trial imports only when it runs (MuJoCo and its GL bindings with the
+# array handlers PyOpenGL loads at its first render, the body, the brain, pydantic for the trial's
+# contract): ~0.9 CPU s of a worker's first trial. The process pool's fork server imports them
+# once (``fri_app.service.runs.preload``) and every worker it forks starts with them
 # (ProcessExecutor); a worker that starts bare imports them in ``warm_up``.
 WARM_MODULES = ("robot_sim.simulation", "robot_sim.render", "fri_app.brain.trial",
-                "fri_app.brain.trial.monitor", "fri_app.brain.contracts", "fri_app.brain.vision")
+                "fri_app.brain.trial.monitor", "fri_app.brain.contracts", "fri_app.brain.vision",
+                "OpenGL.arrays.ctypesarrays", "OpenGL.arrays.ctypesparameters", "OpenGL.arrays.lists",
+                "OpenGL.arrays.nones", "numpy.ma", "pydantic")
 
 # In a worker process: the queue the running trial's frames go to (set by the pool initializer).
 _live_queue = None
@@ -225,12 +228,16 @@ def _run(inputs: dict, trial_fn: TrialFn | None, live_tag: tuple[str, int] | Non
 
 def warm_up(trial_fn: TrialFn | None = None) -> str:
     """Import the trial function's module in a worker (and what the closed-loop trial imports
-    lazily: MuJoCo, the body, the brain modules), so the first trial of a run does not pay for it."""
+    lazily: MuJoCo, the body, the brain modules; and build its result's validator), so the first
+    trial of a run does not pay for it."""
     fn = trial_fn or closed_loop_trial()
     importlib.import_module(fn.__module__)
     if trial_fn is None:
         for name in WARM_MODULES:
             importlib.import_module(name)
+        from fri_app.brain.contracts import warm_validators
+
+        warm_validators()
     return str(os.getpid())
 
 
