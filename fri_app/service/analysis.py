@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import gzip
 import itertools
 import json
 import shutil
@@ -22,7 +21,7 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
-from fri_app.common.compress import gzip_bytes
+from fri_app.common.compress import gunzip_bytes, gzip_bytes
 from fri_app.common.errors import NotFound, UserError
 from fri_app.common.jsonable import to_jsonable
 from fri_app.common.lru import LRU
@@ -65,7 +64,7 @@ def decode_nifti(blob: bytes):
     """A .nii.gz as a ``nibabel.Nifti1Image``."""
     import nibabel as nib
 
-    return nib.Nifti1Image.from_bytes(gzip.decompress(blob))
+    return nib.Nifti1Image.from_bytes(gunzip_bytes(blob))
 
 
 def decode_map(blob: bytes):
