@@ -300,7 +300,7 @@ def _whiten(A: np.ndarray, rho: float) -> np.ndarray:
     if rho == 0.0:
         return A
     out = A.copy()
-    out[1:] = out[1:] - rho * A[:-1]
+    out[1:] -= rho * A[:-1]
     return out
 
 

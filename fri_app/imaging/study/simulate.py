@@ -71,20 +71,50 @@ def profiles(keys, grid, mask, library) -> tuple[list[str], list[str], np.ndarra
     return placed, unplaced, (np.array(P) if P else np.zeros((0, int(mask.sum()))))
 
 
+SMOOTH_TRUNCATE = 3.0  # the smoothing kernel's half-width, in its sigmas
+
+
 def smooth(Y, grid, mask, fwhm_mm):
-    """Gaussian smoothing of each scan inside the mask (normalised at the mask's edge)."""
+    """Gaussian smoothing of each scan (or area profile) inside the mask, normalised at the
+    mask's edge.
+
+    Each row is filtered in the box of its nonzero voxels widened by the kernel's half-width
+    (clipped to the grid), the same values bit for bit as the whole grid filtered: outside that
+    box the result is 0, and inside it every tap the whole grid's filter reads beyond the box's
+    faces is a 0 that the box's own edge handling reads too. An area's profile fills a small box
+    of the grid: an 8-subject run smooths 21 areas a subject (~1 s over the whole grid, ~0.05 s
+    in their boxes; tests/imaging/test_smooth_box.py)."""
     from scipy import ndimage
 
     sigma = fwhm_mm / (2.0 * np.sqrt(2.0 * np.log(2.0))) / grid.voxel_mm
+    radius = int(SMOOTH_TRUNCATE * float(sigma) + 0.5)  # ndimage's kernel half-width
     vol = np.zeros(grid.shape, dtype=np.float32)
+    full = np.zeros(grid.shape, dtype=np.float32)
     out = np.empty(Y.shape, dtype=np.float64)
     for s in range(Y.shape[0]):
         vol[mask] = Y[s]
-        out[s] = ndimage.gaussian_filter(vol, sigma, output=np.float32, truncate=3.0)[mask]
+        box = _support_box(vol, radius)
+        full[:] = 0.0
+        if box is not None:
+            full[box] = ndimage.gaussian_filter(vol[box], sigma, output=np.float32, truncate=SMOOTH_TRUNCATE)
+        out[s] = full[mask]
     vol[:] = 0.0
     vol[mask] = 1.0
-    weight = ndimage.gaussian_filter(vol, sigma, output=np.float32, truncate=3.0)[mask]
+    weight = ndimage.gaussian_filter(vol, sigma, output=np.float32, truncate=SMOOTH_TRUNCATE)[mask]
     return out / weight
+
+
+def _support_box(vol: np.ndarray, radius: int) -> tuple[slice, ...] | None:
+    """The box of ``vol``'s nonzero voxels widened by ``radius`` on each side (within the grid);
+    None when it has none."""
+    nonzero = vol != 0
+    box = []
+    for axis in range(vol.ndim):
+        hit = np.flatnonzero(nonzero.any(axis=tuple(a for a in range(vol.ndim) if a != axis)))
+        if hit.size == 0:
+            return None
+        box.append(slice(max(0, int(hit[0]) - radius), min(vol.shape[axis], int(hit[-1]) + radius + 1)))
+    return tuple(box)
 
 
 def noise_sd(design: dict, snr: float | None) -> float:
