@@ -41,9 +41,12 @@ def _run(args) -> int:
     import sys
     import threading
 
+    from fri_app.service.runs.executors import make_executor, start_fork_server
+
+    if args.dask is None:  # the workers' server imports the trial's modules while this reads on
+        start_fork_server()
     from fri_app.cli.main import emit_json
     from fri_app.service import protocol as protocol_mod
-    from fri_app.service.runs.executors import make_executor
     from fri_app.service.settings import load_settings
 
     settings = load_settings(workers=args.workers, dask=args.dask)

@@ -17,6 +17,17 @@ from fri_app.service.runs.worker import RECORD_DT_S, WARM_MODULES, TrialFn, exec
 WORKER_PRELOAD = ("fri_app.service.runs.worker", "fri_app.service.runs.preload", *WARM_MODULES)
 
 
+def start_fork_server() -> None:
+    """Start the workers' fork server now, before the pool that forks from it: its imports
+    (``WORKER_PRELOAD``, ~0.45 s) then run beside the caller's own start-up (``fri run`` reads
+    its settings and validates its protocol meanwhile). Idempotent; a pool started later forks
+    its workers from this server."""
+    from multiprocessing import forkserver
+
+    multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_PRELOAD))
+    forkserver.ensure_running()
+
+
 class ProcessExecutor:
     """A bounded pool of worker processes, forked by multiprocessing's fork server: a clean
     single-threaded process that has imported MuJoCo and the brain once (``WORKER_PRELOAD``), so
