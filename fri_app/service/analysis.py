@@ -168,9 +168,9 @@ def _study():
 
 
 def warm(proto: dict) -> None:
-    """Load what the analysis of a run of ``proto`` loads on first use (``study.warm``: nilearn's
-    GLM, the template and the study grid), so that it starts on them; nothing when the imaging
-    part is missing (the analysis itself says so)."""
+    """Load what the analysis of a run of ``proto`` loads on first use (``study.warm``: its
+    libraries, the template and the study grid), so that it starts on them; nothing when the
+    imaging part is missing (the analysis itself says so)."""
     try:
         study = _study()
     except ImagingUnavailable:
