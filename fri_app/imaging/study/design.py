@@ -119,12 +119,13 @@ def _series(values, n: int, where: str) -> np.ndarray:
     """An activation series of n samples; missing samples (null/NaN: JSON has no NaN, so a
     recorded NaN comes back as null) count as no activity, infinities are refused."""
     try:
-        v = np.asarray([np.nan if x is None else x for x in values], dtype=float)
+        v = np.array(values, dtype=float)  # a None is NaN
     except (TypeError, ValueError):
         raise UserError(f"{where}: values must be numbers") from None
     if v.shape != (n,) or np.any(np.isinf(v)):
         raise UserError(f"{where} needs {n} finite values")
-    return np.nan_to_num(v, nan=0.0)
+    v[np.isnan(v)] = 0.0  # nan_to_num's result; it costs ~20 µs a call, and a run has ~2000 series
+    return v
 
 
 def check_trials(trials) -> list[dict]:

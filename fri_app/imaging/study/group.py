@@ -78,7 +78,9 @@ def common_design(design: dict | None, trials, n_subjects: int) -> dict:
                         "subjects")
     out = dict(design or {})
     if d["trial_slot_s"] == "auto":
-        out["trial_slot_s"] = float(max(tr["t_s"][-1] for tr in check_trials(trials)))
+        # the trials' times alone (each subject's run checks its series when it is built)
+        timed = [{**tr, "areas": {}} if isinstance(tr, dict) and "areas" in tr else tr for tr in trials]
+        out["trial_slot_s"] = float(max(tr["t_s"][-1] for tr in check_trials(timed)))
     return out
 
 
