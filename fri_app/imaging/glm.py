@@ -295,6 +295,17 @@ class Regression:
         return np.squeeze(effect), np.squeeze(sd) ** 2
 
 
+def ols_residuals(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Y - X beta of the ordinary least-squares fit, as ``Regression(X, Y).residuals`` computes
+    them (the same operations: the same values), without the fit's whitened residuals, variances
+    and covariance, which the AR(1) estimate does not read (one product and two passes over
+    scans x voxels fewer)."""
+    from scipy import linalg
+
+    X = np.asarray(X, np.float64)
+    return Y - np.dot(X, np.dot(linalg.pinv(X), Y))
+
+
 def _whiten(A: np.ndarray, rho: float) -> np.ndarray:
     A = np.asarray(A, np.float64)
     if rho == 0.0:
@@ -316,13 +327,11 @@ def fit(Y: np.ndarray, design: pd.DataFrame, conditions, noise_model: str = "ar1
     """
     X = np.asarray(design.values, dtype=float)
     Y = np.asarray(Y, dtype=float)
-    ols = Regression(X, Y)
     if noise_model == "ols":
-        return Fit(np.zeros(Y.shape[1]), {0.0: ols}, design, list(conditions))
+        return Fit(np.zeros(Y.shape[1]), {0.0: Regression(X, Y)}, design, list(conditions))
     if noise_model != "ar1":
         raise UserError(f"unknown noise model {noise_model!r}; use ar1 or ols")
-    rho = np.clip(ar1_coefficients(ols.residuals, X, bias_correct), -0.99, 0.99)
-    del ols
+    rho = np.clip(ar1_coefficients(ols_residuals(X, Y), X, bias_correct), -0.99, 0.99)
     if pool == "global":
         rho = np.full_like(rho, float(np.median(rho)))
     elif pool != "voxel":

@@ -91,6 +91,12 @@ def test_ols_is_nilearns_ols_model():
     np.testing.assert_allclose(reg.residuals, ref.residuals, rtol=1e-12, atol=1e-10)
 
 
+def test_the_ar1_estimates_residuals_are_the_ols_fits():
+    X, Y = _data(400, 3)
+    reg = glm.Regression(X.to_numpy(), Y)
+    np.testing.assert_array_equal(glm.ols_residuals(X.to_numpy(), Y), reg.residuals)
+
+
 def test_fdr_threshold_is_nilearns():
     from nilearn.glm import fdr_threshold
 
