@@ -55,7 +55,7 @@ def _run(args) -> int:
     # it forks them (~0.4 s), and meanwhile this thread validates the protocol and starts the
     # analysis's warm-up, whose imports run beside the workers' start and then their trials.
     executor = make_executor(settings.workers, settings.dask)
-    starting = threading.Thread(target=getattr(executor, "warm", lambda fn: None), args=(trial_fn,),
+    starting = threading.Thread(target=_start_workers, args=(executor, trial_fn),
                                 name="fri-start-workers", daemon=True)
     starting.start()
     warmup = None
@@ -93,3 +93,15 @@ def _run(args) -> int:
     print(f"{summary['reproduced']} of {summary['expected']} findings reproduced; {counts_line(summary.get('counts'))}")
     print(f"results in {Path(summary['out_dir']).resolve()}")
     return 0
+
+
+def _start_workers(executor, trial_fn) -> None:
+    """``executor.warm`` in a thread. What fails here fails again when the run hands the pool its
+    first trial, and is reported there (as the run's error), not as this thread's traceback."""
+    warm = getattr(executor, "warm", None)
+    if warm is None:
+        return
+    try:
+        warm(trial_fn)
+    except Exception:  # noqa: BLE001, S110 — reported by the run's first submission
+        pass
