@@ -129,20 +129,35 @@ def _series(values, n: int, where: str) -> np.ndarray:
 
 
 def check_trials(trials) -> list[dict]:
-    if not isinstance(trials, (list, tuple)) or not trials:
-        raise UserError("a study needs a non-empty list of trials")
     out = []
-    for n, tr in enumerate(trials):
-        if not isinstance(tr, dict) or "condition" not in tr or "t_s" not in tr \
-                or "areas" not in tr:
-            raise UserError(f"trial {n}: needs condition, t_s and areas")
-        t = np.asarray(tr["t_s"], dtype=float)
-        if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-            raise UserError(f"trial {n}: t_s must be >= 2 increasing times (s)")
+    for n, tr in enumerate(_trial_list(trials)):
+        t = _trial_times(tr, n)
         areas = {key: _series(values, t.size, f"trial {n}: area {key}")
                  for key, values in tr["areas"].items()}
         out.append({"condition": str(tr["condition"]), "t_s": t - t[0], "areas": areas})
     return out
+
+
+def longest_trial_s(trials) -> float:
+    """The longest trial (s), its times checked as :func:`check_trials` checks them (its series
+    are checked where its run is built)."""
+    return max(float(t[-1] - t[0]) for t in (_trial_times(tr, n) for n, tr in enumerate(_trial_list(trials))))
+
+
+def _trial_list(trials):
+    if not isinstance(trials, (list, tuple)) or not trials:
+        raise UserError("a study needs a non-empty list of trials")
+    return trials
+
+
+def _trial_times(tr, n: int) -> np.ndarray:
+    """Trial ``n``'s sample times, checked (the trial's keys with them)."""
+    if not isinstance(tr, dict) or "condition" not in tr or "t_s" not in tr or "areas" not in tr:
+        raise UserError(f"trial {n}: needs condition, t_s and areas")
+    t = np.asarray(tr["t_s"], dtype=float)
+    if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise UserError(f"trial {n}: t_s must be >= 2 increasing times (s)")
+    return t
 
 
 def _order(trials: list[dict], d: dict, rng: np.random.Generator) -> list[list[int]]:

@@ -22,7 +22,7 @@ from fri_app.imaging import glm, locations, paint
 from fri_app.imaging import subjects as subjects_mod
 from fri_app.imaging.effect_size import cohens_d
 from fri_app.imaging.study import fit
-from fri_app.imaging.study.design import Run, build_run, check_design, check_trials, model_hrf
+from fri_app.imaging.study.design import Run, build_run, check_design, longest_trial_s, model_hrf
 from fri_app.imaging.study.result import StudyResult
 from fri_app.imaging.study.simulate import (
     Scans,
@@ -78,9 +78,7 @@ def common_design(design: dict | None, trials, n_subjects: int) -> dict:
                         "subjects")
     out = dict(design or {})
     if d["trial_slot_s"] == "auto":
-        # the trials' times alone (each subject's run checks its series when it is built)
-        timed = [{**tr, "areas": {}} if isinstance(tr, dict) and "areas" in tr else tr for tr in trials]
-        out["trial_slot_s"] = float(max(tr["t_s"][-1] for tr in check_trials(timed)))
+        out["trial_slot_s"] = longest_trial_s(trials)
     return out
 
 

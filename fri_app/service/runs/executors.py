@@ -55,8 +55,8 @@ class ProcessExecutor:
     def _get_pool(self) -> cf.ProcessPoolExecutor:
         with self._lock:
             if self._pool is None:
+                start_fork_server()  # running already when the caller started it early
                 ctx = multiprocessing.get_context("forkserver")
-                ctx.set_forkserver_preload(list(WORKER_PRELOAD))  # read when the server starts
                 queue = self.live.queue if self.live is not None else None
                 # the tie to the server first, before the worker imports the service (lifeline)
                 self._pool = cf.ProcessPoolExecutor(
